@@ -1,0 +1,1 @@
+"""YAML presets, one folder per config family."""

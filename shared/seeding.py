@@ -1,0 +1,17 @@
+"""Seeds: every randomized thing in an episode is drawn from one integer scene seed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def scene_seed(collection_seed: int, index: int) -> int:
+    """The scene seed of episode ``index`` of a collection started with ``collection_seed``.
+
+    Depends on the two numbers alone, so the same collection gives the same scenes whatever the
+    number of workers or machines, and different collections do not share scenes.
+    """
+    if collection_seed < 0 or index < 0:
+        raise ValueError(f"seeds and indices are non-negative, got {collection_seed}, {index}")
+    state = np.random.SeedSequence([collection_seed, index]).generate_state(1, dtype=np.uint32)
+    return int(state[0])
