@@ -7,3 +7,14 @@ Importing it registers the Gymnasium environment ``doorpass/DoorPass-v0``.
 """
 
 __version__ = "0.1.0"
+
+
+def _register_env() -> None:
+    # Only the entry-point string: MuJoCo is imported when the environment is made.
+    import gymnasium
+
+    if "doorpass/DoorPass-v0" not in gymnasium.registry:
+        gymnasium.register(id="doorpass/DoorPass-v0", entry_point="doorpass.sim.env:DoorPassEnv")
+
+
+_register_env()

@@ -138,3 +138,15 @@ def not_built(command: str) -> Handler:
         raise NotBuiltError(f"'doorpass {command}' is not built yet")
 
     return handler
+
+
+def lazy_handler(target: str) -> Handler:
+    """A handler ``"package.module:function"`` imported when it runs, so ``--help`` stays fast."""
+
+    def handler(args: argparse.Namespace) -> dict[str, Any]:
+        import importlib
+
+        module_name, _, function_name = target.partition(":")
+        return getattr(importlib.import_module(module_name), function_name)(args)
+
+    return handler

@@ -9,7 +9,7 @@ from doorpass.commandline import (
     add_overrides,
     add_ray,
     non_negative_int,
-    not_built,
+    lazy_handler,
     positive_int,
 )
 
@@ -27,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     expert.add_argument("--video", default=None, metavar="PATH", help="write a video of the first episode")
     add_overrides(expert)
     add_common(expert)
-    expert.set_defaults(handler=not_built("expert"))
+    expert.set_defaults(handler=lazy_handler("doorpass.services.collector.expert_run:run"))
 
     collect = subparsers.add_parser("collect", help="expert rollouts on Ray into a zarr store")
     collect.add_argument("--store", required=True, help="path of the zarr store (created if missing)")
@@ -39,16 +39,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_overrides(collect)
     add_ray(collect)
     add_common(collect)
-    collect.set_defaults(handler=not_built("collect"))
+    collect.set_defaults(handler=lazy_handler("doorpass.services.collector.collect:run"))
 
     dataset = subparsers.add_parser("dataset", help="inspect or export a store")
     actions = dataset.add_subparsers(dest="dataset_command", metavar="ACTION", parser_class=type(dataset))
     info = actions.add_parser("info", help="episodes, steps, success, bytes, schema version")
     info.add_argument("--store", required=True, help="path of the zarr store")
     add_common(info)
-    info.set_defaults(handler=not_built("dataset info"))
+    info.set_defaults(handler=lazy_handler("doorpass.services.collector.dataset:info"))
     export = actions.add_parser("export", help="export to the diffusion_policy replay-buffer layout")
     export.add_argument("--store", required=True, help="path of the zarr store")
     export.add_argument("--out", required=True, help="path of the zarr replay buffer to write")
     add_common(export)
-    export.set_defaults(handler=not_built("dataset export"))
+    export.set_defaults(handler=lazy_handler("doorpass.services.collector.dataset:export"))

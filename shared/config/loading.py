@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -115,6 +116,17 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def _float_literal(text: str, where: str) -> float:
+    """YAML 1.1 reads ``3e-4`` (no dot) as a string; accept such plain number literals for floats."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise ConfigError(f"config key '{where}': expected a finite number, got {text!r}")
+    return value
+
+
 def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
@@ -167,6 +179,8 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"config key '{where}': expected an integer, got {value!r}")
         return value
     if tp is float:
+        if isinstance(value, str):
+            value = _float_literal(value, where)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"config key '{where}': expected a number, got {value!r}")
         return float(value)

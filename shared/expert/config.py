@@ -1,0 +1,180 @@
+"""Typed configuration of the expert; the defaults are the values used for the paper's data.
+
+One home per parameter: the stages, the scheduler, the IK and the MPC read their values from here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class BaseMPCConfig:
+    """Linear MPC of the unicycle base (units SI: m, rad, s)."""
+
+    horizon: int = 25
+    """Prediction steps N (each one control period)."""
+    position_weight: float = 20.0
+    """Cost per m^2 of position error, per step."""
+    yaw_weight: float = 6.0
+    """Cost per rad^2 of heading error, per step."""
+    terminal_factor: float = 5.0
+    """Terminal state cost as a multiple of the stage cost."""
+    speed_weight: float = 0.5
+    """Cost per (m/s)^2 of deviation from the reference speed."""
+    turn_weight: float = 0.1
+    """Cost per (rad/s)^2 of deviation from the reference turning rate."""
+    max_speed: float = 0.5
+    """|v| limit, m/s."""
+    max_turn_rate: float = 1.0
+    """|omega| limit, rad/s."""
+    max_accel: float = 0.6
+    """|dv/dt| limit, m/s^2."""
+    max_turn_accel: float = 2.0
+    """|domega/dt| limit, rad/s^2."""
+    pause_distance: float = 0.08
+    """The reference waits while the base is farther than this behind it along the path, m."""
+    pause_yaw: float = 0.25
+    """... or off its heading by more than this, rad."""
+
+
+@dataclass
+class SchedulerConfig:
+    """Task-space scheduler: how fast end-effector targets move toward their keyframes."""
+
+    max_speed: float = 0.35
+    """Gripper target speed limit, m/s."""
+    max_accel: float = 1.0
+    """Gripper target acceleration limit, m/s^2."""
+    max_turn_rate: float = 1.2
+    """Gripper target rotation-rate limit, rad/s."""
+    max_lift_speed: float = 0.1
+    """Lift target speed limit, m/s."""
+    gripper_rate: float = 2.5
+    """Gripper command change per second (0 = open, 1 = closed)."""
+
+
+@dataclass
+class IKConfig:
+    """Differential IK of both arms and the lift with mink (base joints frozen: the MPC owns them)."""
+
+    position_cost: float = 1.0
+    """Gripper frame task cost per m of position error."""
+    orientation_cost: float = 0.3
+    """Gripper frame task cost per rad of orientation error."""
+    posture_cost: float = 0.02
+    """Posture task cost per rad (per m for the lift) away from the stage's preferred posture."""
+    lift_posture_cost: float = 0.5
+    """Posture cost of the lift: it follows the stage's preferred height unless an arm needs it."""
+    joint_space_cost: float = 1.0
+    """Posture cost per rad of an arm moving in joint space (folding, unfolding)."""
+    damping: float = 1e-3
+    """Levenberg-Marquardt damping of the IK least squares."""
+    iterations: int = 2
+    """IK solves per control step (each integrates the solution over one control period)."""
+    max_joint_speed: float = 1.8
+    """Arm joint speed limit the expert keeps to, rad/s (below the RM65's 3.1-3.9 rad/s)."""
+    max_lift_speed: float = 0.1
+    """Lift speed limit, m/s."""
+    collision_margin: float = 0.008
+    """Smallest distance kept between the arms and between an arm and the door frame, m."""
+    collision_detection: float = 0.08
+    """Distance at which a pair starts to be constrained, m."""
+
+
+@dataclass
+class StageConfig:
+    """Where and how far each stage goes (world frame: the wall's robot-side face is x = 0)."""
+
+    grasp_base_x: float = -0.85
+    """Base x while grasping and turning the handle, m."""
+    grasp_base_y: float = 0.0
+    """Base y while grasping, m (the doorway centre is y = 0)."""
+    unfold_clearance: float = 0.2
+    """The right arm unfolds with the base this much farther back than the grasp pose, m (the
+    unfolding sweeps the hand wide; it must not catch the leaf's edge)."""
+    pull_backing: float = 1.0
+    """While pulling, the base backs away this fraction of the handle's travel toward it."""
+    pull_turn: float = -0.5
+    """Heading change of the base over the pull, rad (it turns to follow the leaf)."""
+    pull_angle: float = 0.75
+    """Door angle the grasping arm pulls to before the hand-over, rad."""
+    pull_lead: float = 0.1
+    """How far the pulling hand's keyframe may run ahead of the measured door angle, rad."""
+    wide_angle: float = 1.62
+    """Door angle the right hand swings the door to by its edge, rad: past square, so the leaf
+    lies along the wall beside the doorway and the robot is on its far side."""
+    min_wide_angle: float = 1.4
+    """... or at least this far, where the right arm runs out of reach, rad."""
+    swing_yaw: float = 0.3
+    """Base heading at the end of the swing, rad (it turns to keep the edge in front of it)."""
+    doorway_y: float = 0.08
+    """Lateral position the base drives through the doorway at, m (the opened leaf lies along the
+    hinge side, y > 0.4; the latch-side jamb is at y = -0.45)."""
+    drive_lead_in: float = 0.3
+    """The drive through first goes this far along the base's heading, then curves onto the
+    doorway's line over as much again, m."""
+    drive_speed: float = 0.25
+    """Speed of the drive through, m/s."""
+    """Speed of the drive through, m/s."""
+    exit_base_x: float = 0.85
+    """Base x the drive through ends at, m (the base is then wholly past the wall)."""
+    right_lever_along: float = 0.06
+    """Right (grasping) hand's keypoint on the lever, from the pivot, m."""
+    left_lever_along: float = 0.115
+    """Left hand's keypoint on the lever during the hand-over, m."""
+    grasp_depth: float = 0.015
+    """TCP beyond the lever's axis along the approach so the lever sits between the pads, m."""
+    pregrasp_standoff: float = 0.10
+    """Keypoint distance in front of the lever before the final approach, m."""
+    handle_press: float = -0.7
+    """Lever angle the hand presses the handle to, rad (the latch frees beyond -0.5)."""
+    pinch_depth: float = 0.03
+    """The right hand pinches the leaf this far in from its free edge, m (TCP position)."""
+    edge_clearance: float = 0.08
+    """On its way to the edge the right hand keeps this far off the leaf's front face and edge, m."""
+    pinch_height: float = 0.8
+    """Height of the edge pinch above the floor, m (below the lever)."""
+    brace_from_edge: float = 0.08
+    """The left hand braces the leaf's back face this far in from the free edge, m."""
+    brace_height: float = 0.95
+    """... at this height, m."""
+    brace_anchor: tuple[float, float] = (0.3, 0.3)
+    """While driving, the brace slides along the back face to the point nearest this base-frame
+    (forward, left) point, m."""
+    brace_press: float = 0.015
+    """... with its keypoint this far inside the leaf, so it presses, m."""
+    brace_release_from_hinge: float = 0.3
+    """The sliding brace lets go when it would come this close to the hinge, m."""
+    committed_x: float = -0.4
+    """Base x past which the drive through goes on whatever the door does (the front of the base
+    is in the doorway), m."""
+    shut_while_driving: float = 0.5
+    """Door angle below which the drive through is abandoned (door closed in front), rad."""
+    left_guard: tuple[float, ...] = (-1.14, -1.54, -2.16, 0.41, -1.4, 0.0)
+    """Left arm joints (rad) of the guard pose: hand out at the robot's left (about 0.25 m ahead,
+    0.3 m aside), palm outward, so the closing leaf rests on it during the drive through."""
+    lift: float = 0.25
+    """Preferred lift height, m."""
+    right_ready: tuple[float, ...] = (-1.52, -1.07, 1.14, -0.04, 1.57, 0.0)
+    """Right arm joints (rad) in front of the handle, unfolded to in joint space before reaching."""
+    left_ready: tuple[float, ...] = (-0.57, 0.02, -2.15, -2.31, -1.76, 1.64)
+    """Left arm joints (rad) in front of the opened door's lever, before the hand-over."""
+    slip_distance: float = 0.035
+    """TCP farther than this from its lever keypoint counts as a slipped grasp, m."""
+    door_lost_margin: float = 0.25
+    """Door angle this far below what the stage holds it at counts as the door pushed shut, rad."""
+    stage_timeout: float = 20.0
+    """Longest time one stage may take before the expert gives up on it, s."""
+    max_recoveries: int = 3
+    """Recoveries (back to an earlier stage) allowed per episode before it is reported failed."""
+
+
+@dataclass
+class ExpertConfig:
+    """Everything the expert needs beyond the scene."""
+
+    base_mpc: BaseMPCConfig = field(default_factory=BaseMPCConfig)
+    scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
+    ik: IKConfig = field(default_factory=IKConfig)
+    stages: StageConfig = field(default_factory=StageConfig)

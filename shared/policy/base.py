@@ -1,0 +1,180 @@
+"""The one interface every policy implements, so the trainer, evaluator and gateway never branch on it.
+
+Shapes (B batch, T_o = ``n_obs_steps``, T_p = ``horizon``, T_a = ``n_action_steps``, D_s = 20 state,
+D_p = 10 privileged, D_a = 17 action; layouts in :mod:`doorpass.layout`), all in real units:
+
+* **observation batch** (``predict_chunk``)::
+
+      {"images": {camera: (B, T_o, 3, H, W) uint8},   # cameras of config.cameras, (H, W) = image_shape
+       "state": (B, T_o, D_s) float32,
+       "privileged": (B, T_o, D_p) float32}           # only when config.use_privileged
+
+* **training batch** (``compute_loss``): an observation batch plus::
+
+      {"action": (B, T_p, D_a) float32,               # action[:, T_o - 1] is the current step's
+       "action_is_pad": (B, T_p) bool}                # True where the window was edge-padded
+
+* **one observation** (``select_action``): the same keys without the B and T_o axes:
+  ``{"images": {camera: (3, H, W) uint8}, "state": (D_s,), "privileged": (D_p,)}``.
+
+Windows of this form come from :mod:`doorpass.data.windows`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections import deque
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import torch
+from torch import Tensor, nn
+
+from doorpass.errors import ConfigError, DoorpassError
+from doorpass.policy.config import PolicyConfig
+from doorpass.policy.encoders import ImageBackbone
+from doorpass.policy.normalize import DatasetStats, Normalizer
+
+Batch = Mapping[str, Any]
+"""A training or observation batch as described in the module docstring."""
+
+
+class PolicyInputError(DoorpassError):
+    """A batch or observation lacks a key or has a shape or dtype the policy's config does not accept."""
+
+
+class Policy(nn.Module, ABC):
+    """Base of every policy: normalization inside, chunked prediction, an action queue for control.
+
+    Subclasses set ``config_class`` and implement :meth:`compute_loss` and :meth:`predict_chunk`.
+    """
+
+    config_class: ClassVar[type[PolicyConfig]] = PolicyConfig
+
+    def __init__(self, config: PolicyConfig, stats: DatasetStats) -> None:
+        super().__init__()
+        if type(config) is not self.config_class:
+            raise ConfigError(
+                f"{type(self).__name__} needs a {self.config_class.__name__}, got {type(config).__name__}"
+            )
+        self.config = config
+        self.stats = dict(stats)
+        """The dataset statistics the normalizer was built from (saved in checkpoints' JSON)."""
+        dims = {"state": config.state_dim, "action": config.action_dim}
+        if config.use_privileged:
+            dims["privileged"] = config.privileged_dim
+        self.normalizer = Normalizer(stats, dims, config.normalization)
+        self._history: deque[Batch] = deque(maxlen=config.n_obs_steps)
+        self._actions: deque[Tensor] = deque()
+
+    @property
+    def name(self) -> str:
+        """Registry name of this policy (``diffusion``, ``act``)."""
+        return self.config.name
+
+    @abstractmethod
+    def compute_loss(self, batch: Batch) -> Tensor:
+        """Training loss () of a training batch (real units); differentiable."""
+
+    @abstractmethod
+    def predict_chunk(self, obs: Batch, generator: torch.Generator | None = None) -> Tensor:
+        """(B, T_p, D_a) actions in real units for an observation batch; ``[:, T_o - 1]`` is now.
+
+        ``generator`` draws any sampling noise (diffusion), so equal generators give equal chunks.
+        """
+
+    def reset(self) -> None:
+        """Forget the observation history and queued actions (call at the start of each episode)."""
+        self._history.clear()
+        self._actions.clear()
+
+    @torch.no_grad()
+    def select_action(self, obs: Batch) -> Tensor:
+        """(D_a,) action for one observation (no batch or time axis), real units.
+
+        Keeps the last T_o observations (the first one repeated at an episode's start) and a queue
+        of T_a actions: a new chunk is predicted only when the queue runs empty.
+        """
+        self._remember(obs)
+        if not self._actions:
+            chunk = self.predict_chunk(self._history_batch())
+            start = self.config.current_index
+            self._actions.extend(chunk[0, start : start + self.config.n_action_steps])
+        return self._actions.popleft()
+
+    def load_pretrained_encoders(self) -> None:
+        """Fill every image backbone from ``config.encoder.pretrained_path`` when one is given
+        (:func:`doorpass.policy.make_policy` calls this for a fresh policy; checkpoints do not)."""
+        path = self.config.encoder.pretrained_path
+        if path is None or not self.config.cameras:
+            return
+        for module in self.modules():
+            if isinstance(module, ImageBackbone):
+                module.load_pretrained(path)
+
+    def parameter_count(self, trainable_only: bool = False) -> int:
+        """Number of parameters (all, or only those with ``requires_grad``)."""
+        return sum(p.numel() for p in self.parameters() if p.requires_grad or not trainable_only)
+
+    def check_batch(self, batch: Batch, with_action: bool) -> int:
+        """Raise :class:`PolicyInputError` naming the first key off the config; returns B."""
+        c = self.config
+        state = _tensor(batch, "state")
+        if state.ndim != 3 or state.shape[1:] != (c.n_obs_steps, c.state_dim):
+            raise PolicyInputError(f"state: expected (B, {c.n_obs_steps}, {c.state_dim}), got {tuple(state.shape)}")
+        b = state.shape[0]
+        if c.use_privileged:
+            privileged = _tensor(batch, "privileged")
+            expected = (b, c.n_obs_steps, c.privileged_dim)
+            if tuple(privileged.shape) != expected:
+                raise PolicyInputError(f"privileged: expected {expected}, got {tuple(privileged.shape)}")
+        if c.cameras:
+            images = batch.get("images")
+            if not isinstance(images, Mapping):
+                raise PolicyInputError(f"batch lacks 'images' (cameras {', '.join(c.cameras)})")
+            for camera in c.cameras:
+                if camera not in images:
+                    raise PolicyInputError(f"images lack camera '{camera}' (have: {', '.join(images) or 'none'})")
+                image = images[camera]
+                expected = (b, c.n_obs_steps, 3, *c.image_shape)
+                if tuple(image.shape) != expected or image.dtype != torch.uint8:
+                    raise PolicyInputError(
+                        f"images/{camera}: expected {expected} uint8, got {tuple(image.shape)} {image.dtype}"
+                    )
+        if with_action:
+            action = _tensor(batch, "action")
+            expected = (b, c.horizon, c.action_dim)
+            if tuple(action.shape) != expected:
+                raise PolicyInputError(f"action: expected {expected}, got {tuple(action.shape)}")
+        return b
+
+    def _remember(self, obs: Batch) -> None:
+        if not self._history:
+            self._history.extend([obs] * self.config.n_obs_steps)
+        else:
+            self._history.append(obs)
+
+    def _history_batch(self) -> dict[str, Any]:
+        """The remembered observations as a B = 1 observation batch."""
+        steps = list(self._history)
+        device = self.normalizer.state_offset.device
+        batch: dict[str, Any] = {
+            "state": torch.stack([torch.as_tensor(o["state"]) for o in steps])[None].to(device, torch.float32)
+        }
+        if self.config.use_privileged:
+            batch["privileged"] = torch.stack([torch.as_tensor(o["privileged"]) for o in steps])[None].to(
+                device, torch.float32
+            )
+        if self.config.cameras:
+            batch["images"] = {
+                camera: torch.stack([torch.as_tensor(o["images"][camera]) for o in steps])[None].to(device)
+                for camera in self.config.cameras
+            }
+        return batch
+
+
+def _tensor(batch: Batch, key: str) -> Tensor:
+    value = batch.get(key)
+    if not isinstance(value, Tensor):
+        raise PolicyInputError(f"batch lacks '{key}' as a tensor (got {type(value).__name__})")
+    return value

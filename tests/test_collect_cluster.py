@@ -1,0 +1,182 @@
+"""A real two-node Ray cluster on this machine (``ray start --head`` plus a second ``ray start``):
+collection with workers on both nodes, and Ray Jobs through the head's dashboard.
+
+The cluster gets its own temp dir and ports, so it never meets the suite's ``ray_session``; it is
+stopped by signalling the ``ray start --block`` processes this module started (never ``ray stop``,
+which would stop every Ray on the machine).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from doorpass.data import EpisodeStore, episode_key
+
+pytestmark = pytest.mark.slow
+
+VENV_BIN = str(Path(sys.executable).parent)
+DOORPASS = [sys.executable, "-m", "doorpass.cli"]
+
+WAIT_FOR_NODES = textwrap.dedent(
+    """
+    import sys, time, ray
+    from ray.job_submission import JobSubmissionClient
+    ray.init(address=sys.argv[1], log_to_driver=False)
+    while len([n for n in ray.nodes() if n["Alive"]]) < 2:
+        time.sleep(0.2)
+    ray.shutdown()
+    while True:
+        try:
+            JobSubmissionClient(sys.argv[2]).list_jobs()
+            break
+        except Exception:
+            time.sleep(0.5)
+    """
+)
+
+def free_ports(count: int) -> list[int]:
+    sockets = [socket.socket() for _ in range(count)]
+    for s in sockets:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in sockets]
+    for s in sockets:
+        s.close()
+    return ports
+
+
+class TwoNodeCluster:
+    def __init__(self) -> None:
+        self.temp = tempfile.mkdtemp(prefix="dpray", dir="/tmp")  # short: Ray puts sockets in it
+        gcs, dashboard, *agent_ports = free_ports(10)
+        self.address = f"127.0.0.1:{gcs}"
+        self.dashboard = f"http://127.0.0.1:{dashboard}"
+        env = {**os.environ, "PATH": f"{VENV_BIN}:{os.environ.get('PATH', '')}"}
+        env.pop("RAY_ADDRESS", None)
+        common = ["--block", "--num-cpus", "1", "--object-store-memory", str(100 * 1024**2),
+                  "--node-ip-address", "127.0.0.1"]
+        head = [
+            "--head", "--port", str(gcs), "--temp-dir", self.temp, "--resources", '{"head_node": 1}',
+            "--include-dashboard", "true", "--dashboard-host", "127.0.0.1", "--dashboard-port", str(dashboard),
+        ]
+        second = ["--address", self.address, "--resources", '{"second_node": 1}']
+        self.processes: list[subprocess.Popen] = []
+        for index, role in enumerate((head, second)):
+            ports = agent_ports[4 * index : 4 * index + 4]
+            per_node = [
+                "--dashboard-agent-listen-port", str(ports[0]), "--dashboard-agent-grpc-port", str(ports[1]),
+                "--metrics-export-port", str(ports[2]), "--runtime-env-agent-port", str(ports[3]),
+            ]
+            self.processes.append(
+                subprocess.Popen(
+                    [f"{VENV_BIN}/ray", "start", *role, *common, *per_node],
+                    env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                )
+            )
+            if index == 0:
+                time.sleep(3)  # let the head's GCS come up before the second node dials it
+        subprocess.run(
+            [sys.executable, "-c", WAIT_FOR_NODES, self.address, self.dashboard], check=True, timeout=120
+        )
+
+    def stop(self) -> None:
+        for process in reversed(self.processes):
+            if process.poll() is None:
+                process.send_signal(signal.SIGTERM)
+        for process in reversed(self.processes):
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                pass
+            try:
+                os.killpg(process.pid, signal.SIGKILL)  # anything of that node still running
+            except ProcessLookupError:
+                pass
+        shutil.rmtree(self.temp, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    running = TwoNodeCluster()
+    try:
+        yield running
+    finally:
+        running.stop()
+
+
+def doorpass(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([*DOORPASS, *args], capture_output=True, text=True, timeout=120)
+
+
+def last_json(text: str) -> dict:
+    return json.loads(text.strip().splitlines()[-1])
+
+
+def test_workers_on_both_nodes_fill_one_store(cluster, tmp_path):
+    store_path = tmp_path / "demos.zarr"
+    # Two rollouts at once on nodes of one CPU each: one runs on each node. Real expert, short episodes.
+    run = doorpass(
+        "collect", "--store", str(store_path), "--episodes", "4", "--workers", "2", "--seed", "11",
+        "--ray-address", cluster.address, "--set", "episode.time_limit=3.0", "--json",
+    )
+    assert run.returncode == 0, run.stderr
+    summary = last_json(run.stdout)
+    assert summary["written"] == 4 and summary["nodes"] == 2
+    store = EpisodeStore.open(store_path)
+    keys = store.keys() + store.keys("failed")
+    assert sorted(keys) == [episode_key(11, i) for i in range(4)]
+    assert len({store.attrs(key)["collection"]["node_id"] for key in keys}) == 2
+
+
+def test_a_wrong_token_is_refused_in_one_line(cluster, tmp_path):
+    run = subprocess.run(
+        [*DOORPASS, "collect", "--store", str(tmp_path / "s.zarr"), "--episodes", "1",
+         "--ray-address", cluster.address],
+        capture_output=True, text=True, timeout=120, env={**os.environ, "RAY_AUTH_TOKEN": "not-the-token"},
+    )
+    assert run.returncode == 2 and run.stderr.strip().count("\n") == 0, run.stderr
+    assert "token" in run.stderr
+    assert not (tmp_path / "s.zarr").exists()
+
+
+def test_jobs_submit_status_and_logs_through_the_dashboard(cluster, tmp_path):
+    store_path = tmp_path / "job.zarr"
+    # The job's driver runs on the head and joins the cluster through the RAY_ADDRESS Ray gives it.
+    submitted = doorpass(
+        "jobs", "submit", "--address", cluster.dashboard, "--json",
+        "collect", "--store", str(store_path), "--episodes", "2", "--workers", "2", "--seed", "3",
+        "--set", "episode.time_limit=2.0", "--json",
+    )
+    assert submitted.returncode == 0, submitted.stderr
+    job_id = last_json(submitted.stdout)["job_id"]
+
+    deadline = time.monotonic() + 120
+    while True:
+        state = doorpass("jobs", "status", job_id, "--address", cluster.dashboard, "--json")
+        assert state.returncode == 0, state.stderr
+        status = last_json(state.stdout)["status"]
+        if status in ("SUCCEEDED", "FAILED", "STOPPED") or time.monotonic() > deadline:
+            break
+        time.sleep(1)
+    assert status == "SUCCEEDED"
+
+    logs = doorpass("jobs", "logs", job_id, "--address", cluster.dashboard)
+    assert logs.returncode == 0, logs.stderr
+    summary = json.loads([line for line in logs.stdout.splitlines() if line.startswith("{")][-1])
+    store = EpisodeStore.open(store_path)
+    assert summary["written"] == 2 and summary["fingerprint"] == store.fingerprint()
+    assert sorted(store.keys() + store.keys("failed")) == [episode_key(3, i) for i in range(2)]
+
+    unknown = doorpass("jobs", "status", "raysubmit_nope", "--address", cluster.dashboard)
+    assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1

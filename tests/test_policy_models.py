@@ -1,0 +1,286 @@
+"""The policy models: shapes, learning on a tiny batch, action queues, preprocessing, bad input."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torchvision
+from safetensors.torch import save_file
+
+from doorpass.errors import ConfigError
+from doorpass.policy import (
+    ACTPolicy,
+    DiffusionPolicy,
+    PolicyInputError,
+    StatsError,
+    load_policy_config,
+    make_policy,
+)
+from doorpass.policy.config import EncoderConfig
+from doorpass.policy.ema import EMA
+from doorpass.policy.encoders import FramePreprocess, PretrainedWeightsError
+from doorpass.policy.noise_schedule import NoiseSchedule
+from policy_inputs import random_batch, random_stats, tiny
+
+torch.set_num_threads(1)
+
+KINDS = ("diffusion", "state", "act", "act-state")
+
+
+def _policy(kind: str, seed: int = 0):
+    torch.manual_seed(seed)
+    config = tiny(kind)
+    return make_policy(config, random_stats(config))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_shapes_of_loss_chunk_and_action(kind):
+    policy = _policy(kind)
+    config = policy.config
+    batch = random_batch(config, batch_size=3)
+    loss = policy.compute_loss(batch)
+    assert loss.shape == () and torch.isfinite(loss)
+    loss.backward()
+    assert all(p.grad is not None for p in policy.parameters() if p.requires_grad)
+    policy.eval()
+    assert policy.predict_chunk(batch).shape == (3, config.horizon, 17)
+    obs = {"state": batch["state"][0, 0]}
+    if config.use_privileged:
+        obs["privileged"] = batch["privileged"][0, 0]
+    if config.cameras:
+        obs["images"] = {c: batch["images"][c][0, 0] for c in config.cameras}
+    assert policy.select_action(obs).shape == (17,)
+
+
+@pytest.mark.parametrize("preset", ["cpu-small", "state", "act-cpu-small"])
+def test_cpu_presets_take_full_size_frames(preset):
+    torch.manual_seed(0)
+    config = load_policy_config(preset)
+    policy = make_policy(config, random_stats(config)).eval()
+    batch = random_batch(config, batch_size=1)
+    assert policy.predict_chunk(batch).shape == (1, 16, 17)
+    assert torch.isfinite(policy.train().compute_loss(batch))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["paper", "act"])
+def test_paper_sized_policies_run_on_180x240_frames_of_three_cameras(preset):
+    torch.manual_seed(0)
+    config = load_policy_config(preset)
+    policy = make_policy(config, random_stats(config))
+    batch = random_batch(config, batch_size=1)
+    assert torch.isfinite(policy.compute_loss(batch))
+    assert policy.eval().predict_chunk(batch).shape == (1, 16, 17)
+    if preset == "paper":
+        assert len(policy.obs_encoder.encoders) == 3
+        assert policy.noise_net.down[0][0].film[1].in_features == 256 + 3 * (3 * 512 + 20)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_loss_falls_on_a_fixed_tiny_batch(kind):
+    policy = _policy(kind)
+    batch = random_batch(policy.config, batch_size=4)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(60):
+        optimizer.zero_grad()
+        torch.manual_seed(1)  # the same noise, denoising steps and crops each time: a fixed objective
+        loss = policy.compute_loss(batch)
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert sum(losses[-10:]) / 10 < 0.5 * sum(losses[:5]) / 5
+
+
+def test_select_action_executes_t_a_actions_of_each_chunk_from_the_current_step():
+    policy = _policy("state").eval()
+    config = policy.config
+    calls = []
+    chunk = torch.arange(config.horizon, dtype=torch.float32)[None, :, None].expand(1, -1, 17)
+
+    def fake_predict(obs, generator=None):
+        calls.append(obs)
+        return chunk + 100 * len(calls)
+
+    policy.predict_chunk = fake_predict
+    policy.reset()
+    first_state = torch.full((20,), 1.0)
+    actions = [policy.select_action({"state": first_state + t, "privileged": torch.zeros(10)}) for t in range(12)]
+    assert len(calls) == 2  # steps 0 and 8 (T_a = 8)
+    assert [a[0].item() for a in actions] == [102.0 + i for i in range(8)] + [202.0 + i for i in range(4)]
+    # At the episode's start the first observation fills all T_o slots; later the last T_o are kept.
+    assert torch.equal(calls[0]["state"][0, :, 0], torch.tensor([1.0, 1.0, 1.0]))
+    assert torch.equal(calls[1]["state"][0, :, 0], torch.tensor([7.0, 8.0, 9.0]))
+    policy.reset()
+    policy.select_action({"state": first_state, "privileged": torch.zeros(10)})
+    assert len(calls) == 3
+
+
+def test_act_temporal_ensembling_averages_every_chunk_that_covers_now():
+    policy = _policy("act-state").eval()
+    coeff = policy.config.temporal_ensemble_coeff
+    observations = [
+        {"state": torch.randn(20, generator=torch.Generator().manual_seed(t)), "privileged": torch.zeros(10)}
+        for t in range(5)
+    ]
+    chunks = [policy.predict_chunk({"state": o["state"][None, None], "privileged": o["privileged"][None, None]})[0] for o in observations]
+    policy.reset()
+    for t, obs in enumerate(observations):
+        action = policy.select_action(obs)
+        # chunk i (predicted at step i) holds its prediction for step t at index t - i; i = 0 is oldest.
+        weights = torch.exp(-coeff * torch.arange(t + 1, dtype=torch.float32))
+        predictions = torch.stack([chunks[i][t - i] for i in range(t + 1)])
+        expected = (weights[:, None] * predictions).sum(0) / weights.sum()
+        assert torch.allclose(action, expected, atol=1e-5)
+
+
+def test_random_crop_in_training_and_centre_crop_in_evaluation():
+    preprocess = FramePreprocess(EncoderConfig(crop_shape=(4, 4)))
+    frames = torch.arange(8 * 8, dtype=torch.uint8).view(1, 1, 8, 8).expand(16, 3, 8, 8).contiguous()
+    centre = preprocess.eval()(frames)
+    assert centre.shape == (16, 3, 4, 4)
+    assert torch.equal(centre[0], centre[15])
+    expected = (frames[0:1, :, 2:6, 2:6].float() / 255 - preprocess.mean) / preprocess.std
+    assert torch.allclose(centre[:1], expected)
+    torch.manual_seed(0)
+    crops = preprocess.train()(frames)
+    assert crops.shape == (16, 3, 4, 4)
+    assert len({tuple(c[0, 0].tolist()) for c in crops}) > 1  # offsets differ between frames
+
+
+def test_one_encoder_per_camera_unless_the_ablation_shares_one():
+    separate = _policy("diffusion")
+    assert set(separate.obs_encoder.encoders) == {"head", "left_wrist", "right_wrist"}
+    config = load_policy_config("shared-encoder")
+    assert config.encoder.share_across_cameras and not load_policy_config("paper").encoder.share_across_cameras
+    from policy_inputs import SMALL_VISUAL
+
+    shared_config = load_policy_config(
+        "cpu-small", SMALL_VISUAL + ["params.down_dims=[16, 32]", "params.encoder.share_across_cameras=true"]
+    )
+    shared = make_policy(shared_config, random_stats(shared_config))
+    assert list(shared.obs_encoder.encoders) == ["shared"]
+    assert shared.obs_encoder.feature_dim == separate.obs_encoder.feature_dim == 3 * 16
+
+
+def test_backbones_use_group_norm_from_scratch():
+    config = load_policy_config("paper")
+    from doorpass.policy.encoders import ResNet18Trunk
+
+    trunk = ResNet18Trunk(pretrained=False, group_norm_groups=config.encoder.group_norm_groups)
+    kinds = {type(m) for m in trunk.modules()}
+    assert torch.nn.GroupNorm in kinds and torch.nn.BatchNorm2d not in kinds
+
+
+@pytest.mark.parametrize("suffix", [".pth", ".safetensors"])
+def test_imagenet_weights_load_from_a_local_torchvision_file(tmp_path, suffix):
+    torch.manual_seed(3)
+    reference = torchvision.models.resnet18(weights=None)
+    path = tmp_path / f"resnet18{suffix}"
+    state = {k: v.contiguous() for k, v in reference.state_dict().items()}
+    torch.save(state, path) if suffix == ".pth" else save_file(state, str(path))
+    config = load_policy_config(
+        "paper",
+        [f"params.encoder.pretrained_path={path}", "params.image_shape=[64, 64]", "params.encoder.crop_shape=[56, 56]",
+         "params.down_dims=[16, 32]", "params.diffusion_step_embed_dim=16"],
+    )
+    policy = make_policy(config, random_stats(config))
+    for camera in config.cameras:
+        net = policy.obs_encoder.encoders[camera].backbone.trunk.net
+        assert isinstance(net.bn1, torch.nn.BatchNorm2d)
+        assert torch.equal(net.layer3[1].conv2.weight, reference.layer3[1].conv2.weight)
+        assert torch.equal(net.bn1.running_var, reference.bn1.running_var)
+
+
+def test_unusable_pretrained_files_are_refused_by_name(tmp_path):
+    def config_for(path):
+        return load_policy_config(
+            "paper", [f"params.encoder.pretrained_path={path}", "params.image_shape=[64, 64]", "params.encoder.crop_shape=null",
+                      "params.down_dims=[16, 32]"],
+        )
+
+    with pytest.raises(PretrainedWeightsError, match="does not exist"):
+        make_policy(c := config_for(tmp_path / "missing.pth"), random_stats(c))
+    wrong = tmp_path / "wrong.safetensors"
+    save_file({"conv1.weight": torch.zeros(3, 3)}, str(wrong))
+    with pytest.raises(PretrainedWeightsError, match="does not hold ResNet-18 weights"):
+        make_policy(c := config_for(wrong), random_stats(c))
+    garbage = tmp_path / "garbage.pth"
+    garbage.write_bytes(b"not a state dict")
+    with pytest.raises(PretrainedWeightsError, match="cannot read"):
+        make_policy(c := config_for(garbage), random_stats(c))
+
+
+def test_ddim_recovers_the_clean_chunk_when_the_noise_estimate_is_exact():
+    schedule = NoiseSchedule(100, "cosine")
+    assert schedule.ddim_steps(10) == [90, 80, 70, 60, 50, 40, 30, 20, 10, 0]
+    assert schedule.ddim_steps(100) == list(range(99, -1, -1))
+    assert len(schedule.ddim_steps(30)) == 30
+    clean = torch.rand(2, 16, 17) * 1.8 - 0.9
+    sample = torch.randn(2, 16, 17)
+    steps = schedule.ddim_steps(10)
+    for k, k_prev in zip(steps, steps[1:] + [-1]):
+        a = schedule.alpha_bar[k]
+        exact_noise = (sample - a.sqrt() * clean) / (1 - a).sqrt()
+        sample = schedule.ddim_step(sample, exact_noise, k, k_prev, "epsilon", clip=True)
+    assert torch.allclose(sample, clean, atol=1e-5)
+    assert schedule.alpha_bar[0] > 0.999 and schedule.alpha_bar[-1] < 1e-5  # cosine: ~clean to ~noise
+    with pytest.raises(ConfigError, match="DDIM steps"):
+        schedule.ddim_steps(101)
+
+
+def test_more_inference_steps_on_the_same_weights():
+    policy = _policy("state").eval()
+    batch = random_batch(policy.config)
+    few = policy.predict_chunk(batch, torch.Generator().manual_seed(0), num_inference_steps=2)
+    many = policy.predict_chunk(batch, torch.Generator().manual_seed(0), num_inference_steps=100)
+    assert few.shape == many.shape and not torch.allclose(few, many)
+
+
+def test_ema_warms_up_and_tracks_the_weights():
+    model = torch.nn.Linear(2, 2)
+    ema = EMA(model, power=0.75, max_decay=0.9999)
+    assert ema.decay() == 0.0  # the first update copies
+    with torch.no_grad():
+        model.weight.fill_(1.0)
+    ema.update(model)
+    assert torch.equal(ema.model.weight, model.weight)
+    with torch.no_grad():
+        model.weight.fill_(2.0)
+    decay = ema.decay()
+    assert 0 < decay < 1
+    ema.update(model)
+    assert torch.allclose(ema.model.weight, torch.full((2, 2), decay * 1.0 + (1 - decay) * 2.0))
+    ema.step = 10**9
+    assert ema.decay() == 0.9999
+    assert not any(p.requires_grad for p in ema.model.parameters())
+
+
+def test_inputs_off_the_config_are_refused_by_name():
+    policy = _policy("diffusion")
+    good = random_batch(policy.config)
+    cases = [
+        ({**good, "state": good["state"][:, :2]}, "state: expected"),
+        ({**good, "images": {k: v for k, v in good["images"].items() if k != "head"}}, "lack camera 'head'"),
+        ({**good, "images": {k: v.float() for k, v in good["images"].items()}}, "uint8"),
+        ({**good, "action": good["action"][:, :8]}, "action: expected"),
+        ({k: v for k, v in good.items() if k != "images"}, "lacks 'images'"),
+    ]
+    for batch, message in cases:
+        with pytest.raises(PolicyInputError, match=message):
+            policy.compute_loss(batch)
+
+
+def test_statistics_and_configs_that_cannot_work_are_refused():
+    config = tiny("state")
+    stats = random_stats(config)
+    with pytest.raises(StatsError, match="lack 'privileged'"):
+        DiffusionPolicy(config, {k: v for k, v in stats.items() if k != "privileged"})
+    with pytest.raises(ConfigError, match="needs a ACTConfig"):
+        ACTPolicy(config, stats)
+    with pytest.raises(ConfigError, match="horizon"):
+        load_policy_config("paper", ["params.horizon=8"])
+    with pytest.raises(ConfigError, match="unknown camera 'tail'"):
+        load_policy_config("paper", ["params.cameras=[tail]"])
+    with pytest.raises(ConfigError, match="unknown config key 'policy.down_dim'"):
+        load_policy_config("paper", ["params.down_dim=[8]"])

@@ -1,0 +1,173 @@
+"""Door physics: latch, handle, self-closing hinge (real MuJoCo, robot parked out of the way)."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from doorpass.sim import DoorWorld, draw_scene, load_sim_config, names
+
+
+@pytest.fixture(scope="module")
+def world():
+    config = load_sim_config("none")
+    world = DoorWorld(config)
+    yield world
+    world.close()
+
+
+def _reset_parked(world: DoorWorld, door_angle: float = 0.0, latched: bool = True) -> None:
+    """Nominal scene with the robot 3 m back from the wall, so only the door moves."""
+    world.reset(dataclasses.replace(draw_scene(world.config, seed=0), start_x=-3.0))
+    d = world.data
+    d.qpos[world.model.jnt_qposadr[world.model.joint(names.DOOR_HINGE_JOINT).id]] = door_angle
+    d.eq_active[world.model.equality(names.LATCH_EQUALITY).id] = int(latched)
+    d.xfrc_applied[:] = 0.0
+    mujoco.mj_forward(world.model, d)
+    world.apply_action(world.hold_action())
+
+
+def _pull_at_handle(world: DoorWorld, force: float) -> None:
+    """A steady pull of ``force`` N toward the robot (-x) at the handle's grip point."""
+    m, d = world.model, world.data
+    leaf = m.body(names.DOOR_BODY).id
+    point = d.site(names.HANDLE_GRIP_SITE).xpos
+    f = np.array([-force, 0.0, 0.0])
+    d.xfrc_applied[leaf, :3] = f
+    d.xfrc_applied[leaf, 3:] = np.cross(point - d.xipos[leaf], f)
+
+
+def _press_handle(world: DoorWorld, torque: float) -> None:
+    """Torque about the lever's axis pressing it down (negative handle angle) , N·m."""
+    m, d = world.model, world.data
+    handle = m.body(names.HANDLE_BODY).id
+    axis = d.xaxis[m.joint(names.HANDLE_JOINT).id]
+    d.xfrc_applied[handle, 3:] = -torque * axis
+
+
+def _run(world: DoorWorld, seconds: float) -> None:
+    for _ in range(int(round(seconds / world.control_dt))):
+        world.step()
+
+
+def test_latched_door_holds_against_40_newton_pull(world):
+    _reset_parked(world)
+    _pull_at_handle(world, 40.0)
+    _run(world, 2.0)
+    assert world.latched()
+    assert world.door_angle() < 0.01
+    assert not world.progress.unlatched
+
+
+def test_turned_handle_plus_pull_opens_the_door(world):
+    _reset_parked(world)
+    _press_handle(world, 2.0)
+    _pull_at_handle(world, 40.0)
+    _run(world, 1.5)  # the world-fixed torque stops pressing once the leaf has swung: fine here
+    assert not world.latched()
+    assert world.progress.handle_turned and world.progress.unlatched
+    assert world.door_angle() > 0.3
+
+
+def test_pull_without_turning_the_handle_does_not_open(world):
+    _reset_parked(world)
+    _press_handle(world, 0.2)  # too weak to reach the unlatch angle against the return spring
+    _pull_at_handle(world, 40.0)
+    _run(world, 1.5)
+    assert world.latched()
+    assert world.door_angle() < 0.01
+
+
+def test_released_from_60_degrees_closes_and_latches_without_slamming(world):
+    _reset_parked(world, door_angle=math.radians(60), latched=False)
+    hinge_dof = world.model.jnt_dofadr[world.model.joint(names.DOOR_HINGE_JOINT).id]
+    peak_speed = 0.0
+    speed_near_shut = 0.0
+    latched_at = None
+    for step in range(int(round(5.0 / world.control_dt))):
+        world.step()
+        speed = abs(float(world.data.qvel[hinge_dof]))
+        peak_speed = max(peak_speed, speed)
+        if world.door_angle() < 0.1:
+            speed_near_shut = max(speed_near_shut, speed)
+        if world.latched():
+            latched_at = (step + 1) * world.control_dt
+            break
+    assert latched_at is not None and latched_at < 4.0
+    assert world.door_angle() < 0.02
+    assert peak_speed < 1.0  # rad/s: a closer's sweep, not a free swing
+    assert speed_near_shut < 0.3  # latch speed: the door does not slam into the frame
+
+
+def test_closing_door_does_not_bounce_open_after_latching(world):
+    _reset_parked(world, door_angle=math.radians(60), latched=False)
+    _run(world, 4.0)
+    assert world.latched()
+    angles = []
+    for _ in range(10):
+        world.step()
+        angles.append(world.door_angle())
+    assert max(angles) < 0.01
+
+
+def test_handle_springs_back_when_released(world):
+    _reset_parked(world)
+    _press_handle(world, 2.0)
+    _run(world, 0.5)
+    assert world.handle_angle() < -0.8
+    world.data.xfrc_applied[:] = 0.0
+    _run(world, 1.0)
+    assert world.handle_angle() > -0.02
+    assert world.latched()
+
+
+def test_door_held_open_needs_a_plausible_force(world):
+    """Holding the door at 90 degrees takes 10-40 N at the handle (a heavy closer), not 0 or 200."""
+    _reset_parked(world, door_angle=math.radians(90), latched=False)
+    hinge = world.model.joint(names.DOOR_HINGE_JOINT).id
+    cfg = world.config.door
+    spring_torque = cfg.hinge_stiffness * (world.data.qpos[world.model.jnt_qposadr[hinge]] - cfg.hinge_springref)
+    pivot = world.data.site(names.DOOR_HINGE_SITE).xpos[:2]
+    grip = world.data.site(names.HANDLE_GRIP_SITE).xpos[:2]
+    force = spring_torque / np.linalg.norm(grip - pivot)
+    assert 10.0 < force < 40.0
+
+
+def _close_from_60_degrees(world: DoorWorld, scene) -> tuple[float | None, float, float]:
+    """(latch time s or None, peak speed, speed within 0.05 rad of shut) of a door let go at 60°."""
+    world.reset(dataclasses.replace(scene, start_x=-3.0))
+    m, d = world.model, world.data
+    d.eq_active[m.equality(names.LATCH_EQUALITY).id] = 0
+    d.qpos[m.jnt_qposadr[m.joint(names.DOOR_HINGE_JOINT).id]] = math.radians(60)
+    world.apply_action(world.hold_action())
+    hinge_dof = m.jnt_dofadr[m.joint(names.DOOR_HINGE_JOINT).id]
+    peak = near_shut = 0.0
+    for step in range(int(round(6.0 / world.control_dt))):
+        world.step()
+        if world.latched():
+            return (step + 1) * world.control_dt, peak, near_shut
+        speed = abs(float(d.qvel[hinge_dof]))
+        peak = max(peak, speed)
+        if world.door_angle() < 0.05:
+            near_shut = max(near_shut, speed)
+    return None, peak, near_shut
+
+
+def test_every_corner_of_the_papers_door_physics_self_closes_without_slamming(world):
+    ranges = load_sim_config("paper").randomization.door_physics
+    nominal = draw_scene(world.config, seed=0)
+    for mass, damping, stiffness, friction in itertools.product(
+        ranges.mass, ranges.hinge_damping, ranges.hinge_stiffness, ranges.hinge_frictionloss
+    ):
+        scene = dataclasses.replace(
+            nominal, door_mass=mass, hinge_damping=damping, hinge_stiffness=stiffness, hinge_frictionloss=friction
+        )
+        latched_at, peak, near_shut = _close_from_60_degrees(world, scene)
+        corner = (mass, damping, stiffness, friction)
+        assert latched_at is not None and latched_at < 5.0, corner
+        assert peak < 1.2 and near_shut < 0.3, corner

@@ -1,0 +1,64 @@
+"""Helpers of the trainer tests (no tests here): synthetic stores written through the real store,
+small-config command lines, and reading runs back from MLflow."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from doorpass.data import EpisodeStore, StoreShapes
+from doorpass.data.synthetic import synthetic_episode
+
+SMALL_IMAGE = (48, 64)
+"""Frames of the visual test stores: the cpu-small encoders' input size, so nothing is resized."""
+
+VISUAL_TINY = [
+    f"policy_overrides.image_shape=[{SMALL_IMAGE[0]}, {SMALL_IMAGE[1]}]",
+    "policy_overrides.encoder.resize_shape=null",
+    "policy_overrides.encoder.crop_shape=[40, 56]",
+    "policy_overrides.encoder.convnet_channels=[8, 8, 16, 16]",
+    "policy_overrides.encoder.group_norm_groups=4",
+    "policy_overrides.encoder.feature_dim=16",
+    "policy_overrides.down_dims=[16, 32]",
+    "policy_overrides.diffusion_step_embed_dim=16",
+    "data.num_workers=0",
+    "log_every=2",
+]
+"""``--set`` overrides turning cpu-small into a model that trains a step in well under a second."""
+
+STATE_TINY = [
+    "policy_overrides.down_dims=[16, 32]",
+    "policy_overrides.diffusion_step_embed_dim=16",
+    "data.num_workers=0",
+    "log_every=2",
+]
+"""``--set`` overrides for a small ``state`` preset model."""
+
+
+def write_store(path: Path, episodes: int, steps: int = 24, image: tuple[int, int] = SMALL_IMAGE, seed: int = 0) -> Path:
+    """A store at ``path`` with ``episodes`` successful synthetic episodes of ``steps`` steps."""
+    store = EpisodeStore.open_for_writing(path, StoreShapes.for_images(*image), preset="test")
+    for index in range(episodes):
+        store.write(synthetic_episode(seed, index, steps=steps, image_size=image))
+    return path
+
+
+def sets(overrides: list[str]) -> list[str]:
+    """``["a=1", "b=2"]`` -> ``["--set", "a=1", "--set", "b=2"]``."""
+    return [item for override in overrides for item in ("--set", override)]
+
+
+def run_cli(args: list[str], tracking_uri: str, cwd: Path, timeout: float = 180) -> subprocess.CompletedProcess:
+    """``doorpass ARGS --tracking-uri URI --json`` in a subprocess with one thread per library."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    command = [sys.executable, "-m", "doorpass.cli", *args, "--tracking-uri", tracking_uri, "--json"]
+    return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def summary_of(process: subprocess.CompletedProcess) -> dict:
+    """The JSON summary on the last stdout line of a finished ``doorpass ... --json``."""
+    assert process.returncode == 0, process.stderr[-3000:]
+    return json.loads(process.stdout.strip().splitlines()[-1])
