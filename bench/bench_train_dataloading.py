@@ -7,7 +7,8 @@ step (policy, AdamW, EMA, the trainer's loader over the store) twice in this pro
 
 * **store**: batches from :func:`doorpass.services.trainer.data.batches` reading the store with
   ``--workers`` DataLoader workers (the preset's ``data.num_workers`` by default);
-* **baseline**: the same steps on batches already in memory (drawn once from the same loader).
+* **baseline**: the same steps on batches already in memory (8 batches drawn once from the same
+  loader, cycled).
 
 The two alternate in ``--rounds`` rounds so that load from other processes falls on both.
 
@@ -99,7 +100,8 @@ def main() -> None:
         def loader(num_workers):
             return batches(windows, config.batch_size, num_workers, config.data.prefetch_factor, seed=0)
 
-        in_memory = itertools.cycle(list(itertools.islice(loader(0), args.warmup + args.steps)))
+        # 8 batches cycled: 0.9 GB of frames, enough to defeat caches, small enough to stay in RAM
+        in_memory = itertools.cycle(list(itertools.islice(loader(0), 8)))
         baseline, from_store = Trainer(fresh_policy(), in_memory), Trainer(fresh_policy(), loader(workers))
         for trainer in (baseline, from_store):
             trainer.run(args.warmup, timed=False)

@@ -4,7 +4,8 @@
     .venv/bin/python bench/bench_train_state_heldout.py --store work/expert.zarr [--holdout 2] [--steps N]
 
 Splits the store's episodes into a training store and a held-out store (the last ``--holdout``
-episodes; both written through the real store), trains ``doorpass train --config state`` on the
+episodes; both written through the real store). Failed expert rollouts count too unless
+``--successes-only``: the check is whether the policy imitates the expert's actions. Then trains ``doorpass train --config state`` on the
 first with the real command and MLflow (sqlite in a scratch folder), then predicts every held-out
 window with the EMA weights (10 DDIM steps) and prints the error of the T_a executed actions in
 the policy's normalized units (min-max: the training range maps to [-1, 1]) against a baseline in
@@ -64,7 +65,8 @@ def evaluate(checkpoint: Path, heldout: Path, batch: int = 256) -> dict[str, flo
         truth = policy.normalizer.normalize("action", sample["action"])[:, executed]
         keep = ~sample["action_is_pad"][:, executed]
         with torch.no_grad():
-            guess = policy.normalizer.normalize("action", policy.predict_chunk(obs, generator=generator))[:, executed]
+            chunk = policy.predict_chunk(obs, generator=generator)
+            guess = policy.normalizer.normalize("action", chunk)[:, executed]
         errors.append((guess - truth)[keep])
         baseline.append((mean - truth)[keep])
     e, b = torch.cat(errors), torch.cat(baseline)
@@ -89,7 +91,8 @@ def main() -> None:
                    "--tracking-uri", f"sqlite:///{folder / 'mlflow.db'}", "--json"]  # fmt: skip
         if args.steps:
             command += ["--steps", str(args.steps)]
-        done = subprocess.run(command, cwd=folder, capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
+        env = dict(os.environ, OMP_NUM_THREADS="1")
+        done = subprocess.run(command, cwd=folder, capture_output=True, text=True, env=env)
         if done.returncode != 0:
             sys.exit(done.stderr[-3000:])
         summary = json.loads(done.stdout.strip().splitlines()[-1])

@@ -18,25 +18,24 @@ SMALL_VISUAL = [
     "params.encoder.feature_dim=16",
 ]
 """Overrides that shrink a ``cpu-small``-like preset to 24x32 frames for fast tests."""
+TINY_UNET = ["params.down_dims=[16, 32]", "params.diffusion_step_embed_dim=16"]
+TINY_TRANSFORMER = ["params.dim_model=32", "params.dim_feedforward=64"]
 
 
 def tiny(preset: str) -> PolicyConfig:
     """A very small config of ``preset``'s kind: ``diffusion`` (visual), ``state``, ``state-epsilon``
     (the paper's noise prediction), ``act`` or ``act-state``."""
     if preset == "diffusion":
-        return load_policy_config("cpu-small", SMALL_VISUAL + ["params.down_dims=[16, 32]", "params.diffusion_step_embed_dim=16"])
+        return load_policy_config("cpu-small", SMALL_VISUAL + TINY_UNET)
     if preset == "state":
-        return load_policy_config("state", ["params.down_dims=[16, 32]", "params.diffusion_step_embed_dim=16"])
+        return load_policy_config("state", TINY_UNET)
     if preset == "state-epsilon":
-        return load_policy_config(
-            "state", ["params.down_dims=[16, 32]", "params.diffusion_step_embed_dim=16", "params.prediction_type=epsilon"]
-        )
+        return load_policy_config("state", TINY_UNET + ["params.prediction_type=epsilon"])
     if preset == "act":
-        return load_policy_config("act-cpu-small", SMALL_VISUAL[:-1] + ["params.dim_model=32", "params.dim_feedforward=64"])
+        return load_policy_config("act-cpu-small", SMALL_VISUAL[:-1] + TINY_TRANSFORMER)
     if preset == "act-state":
-        return load_policy_config(
-            "act-cpu-small", ["params.cameras=[]", "params.use_privileged=true", "params.dim_model=32", "params.dim_feedforward=64"]
-        )
+        state_only = ["params.cameras=[]", "params.use_privileged=true"]
+        return load_policy_config("act-cpu-small", state_only + TINY_TRANSFORMER)
     raise ValueError(preset)
 
 

@@ -84,7 +84,8 @@ def test_inference_only_fields_may_differ_but_architecture_and_policy_may_not(tm
     more_steps = load_policy_config("state", ["params.down_dims=[16, 32]", "params.diffusion_step_embed_dim=16",
                                               "params.num_inference_steps=50"])
     assert load_policy(tmp_path / "ckpt", expect=more_steps).config.num_inference_steps == 50
-    with pytest.raises(CheckpointMismatchError, match=r"\(preset 'state'\) was trained with diffusion_step_embed_dim = 16; the config asks for 64"):
+    expected = r"\(preset 'state'\) was trained with diffusion_step_embed_dim = 16; the config asks for 64"
+    with pytest.raises(CheckpointMismatchError, match=expected):
         load_policy(tmp_path / "ckpt", expect=load_policy_config("state"))
     with pytest.raises(CheckpointMismatchError, match="holds a 'diffusion' policy, not 'act'"):
         load_policy(tmp_path / "ckpt", expect=load_policy_config("act"))

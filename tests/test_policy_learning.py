@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from doorpass.policy import load_policy_config, make_policy
-from policy_inputs import episode_batch
+from doorpass.policy import FeatureStats, load_policy_config, make_policy
+from policy_inputs import SMALL_VISUAL, episode_batch
 
 torch.set_num_threads(1)
 
@@ -52,6 +52,23 @@ def test_state_diffusion_overfits_one_episode_to_near_zero_action_error_with_ddi
     _train(policy, batch, steps=200, lr=1e-3)
     error = _executed_error(policy, batch, stats)
     assert error.mean() < 0.02 and error.max() < 0.1
+
+
+def test_visual_diffusion_learns_the_episode_from_the_camera_frames_alone():
+    """State held constant: only the three cameras (the synthetic door slides across the frames as
+    the episode advances) tell the policy where in the episode it is; random crops in training."""
+    config = load_policy_config(
+        "cpu-small", SMALL_VISUAL + ["params.down_dims=[32, 64]", "params.diffusion_step_embed_dim=32"]
+    )
+    batch, stats = episode_batch(config)
+    batch["state"] = torch.zeros_like(batch["state"])
+    stats["state"] = FeatureStats.from_array(batch["state"].flatten(0, 1).numpy())
+    torch.manual_seed(0)
+    policy = make_policy(config, stats)
+    before = _executed_error(policy, batch, stats).mean()
+    _train(policy, batch, steps=150, lr=1e-3)
+    error = _executed_error(policy, batch, stats).mean()
+    assert error < 0.1 < before
 
 
 def test_epsilon_prediction_learns_the_episode_conditioned_on_the_observations():

@@ -123,7 +123,10 @@ def test_act_temporal_ensembling_averages_every_chunk_that_covers_now():
         {"state": torch.randn(20, generator=torch.Generator().manual_seed(t)), "privileged": torch.zeros(10)}
         for t in range(5)
     ]
-    chunks = [policy.predict_chunk({"state": o["state"][None, None], "privileged": o["privileged"][None, None]})[0] for o in observations]
+    chunks = [
+        policy.predict_chunk({"state": o["state"][None, None], "privileged": o["privileged"][None, None]})[0]
+        for o in observations
+    ]
     policy.reset()
     for t, obs in enumerate(observations):
         action = policy.select_action(obs)
@@ -194,10 +197,8 @@ def test_imagenet_weights_load_from_a_local_torchvision_file(tmp_path, suffix):
 
 def test_unusable_pretrained_files_are_refused_by_name(tmp_path):
     def config_for(path):
-        return load_policy_config(
-            "paper", [f"params.encoder.pretrained_path={path}", "params.image_shape=[64, 64]", "params.encoder.crop_shape=null",
-                      "params.down_dims=[16, 32]"],
-        )
+        overrides = [f"params.encoder.pretrained_path={path}", "params.image_shape=[64, 64]"]
+        return load_policy_config("paper", overrides + ["params.encoder.crop_shape=null", "params.down_dims=[16, 32]"])
 
     with pytest.raises(PretrainedWeightsError, match="does not exist"):
         make_policy(c := config_for(tmp_path / "missing.pth"), random_stats(c))
@@ -284,3 +285,21 @@ def test_statistics_and_configs_that_cannot_work_are_refused():
         load_policy_config("paper", ["params.cameras=[tail]"])
     with pytest.raises(ConfigError, match="unknown config key 'policy.down_dim'"):
         load_policy_config("paper", ["params.down_dim=[8]"])
+
+
+def test_parameter_counts_split_by_part_for_logging():
+    policy = _policy("diffusion")
+    counts = policy.parameter_counts()
+    assert set(counts) == {"obs_encoder", "noise_net", "total", "trainable"}
+    assert counts["obs_encoder"] + counts["noise_net"] == counts["total"] == counts["trainable"]
+    assert counts["total"] == sum(p.numel() for p in policy.parameters())
+
+
+def test_select_action_is_reproducible_with_a_generator():
+    policy = _policy("state").eval()
+    obs = {"state": torch.ones(20), "privileged": torch.zeros(10)}
+    first = []
+    for _ in range(2):
+        policy.reset()
+        first.append(policy.select_action(obs, generator=torch.Generator().manual_seed(9)))
+    assert torch.equal(first[0], first[1])

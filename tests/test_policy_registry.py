@@ -31,7 +31,8 @@ torch.set_num_threads(1)
 
 def test_every_preset_loads_with_the_papers_horizons():
     presets = available_presets(PRESET_FAMILY)
-    assert {"paper", "shared-encoder", "denoise-100", "denoise-30", "denoise-20", "cpu-small", "state", "act"} <= set(presets)
+    paper_table = {"paper", "shared-encoder", "denoise-100", "denoise-30", "denoise-20", "act"}
+    assert paper_table | {"denoise-10", "cpu-small", "state", "act-cpu-small"} <= set(presets)
     for name in presets:
         config = load_policy_config(name)
         assert (config.n_obs_steps, config.horizon, config.n_action_steps) == (

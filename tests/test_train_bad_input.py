@@ -13,10 +13,16 @@ from doorpass.services.trainer import tracking
 from test_train_support import STATE_TINY, VISUAL_TINY, sets, write_store
 
 
+@pytest.fixture(scope="module")
+def database(tmp_path_factory):
+    """One sqlite database for the module: creating MLflow's tables costs seconds."""
+    return f"sqlite:///{tmp_path_factory.mktemp('mlflow') / 'mlflow.db'}"
+
+
 @pytest.fixture()
-def tracking_uri(tmp_path, monkeypatch):
+def tracking_uri(database, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    return f"sqlite:///{tmp_path / 'mlflow.db'}"
+    return database
 
 
 def _fail(capsys, tracking_uri, args):

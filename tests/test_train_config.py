@@ -57,7 +57,8 @@ def test_overrides_reach_the_policy_and_unknown_keys_are_refused():
 
 @pytest.mark.parametrize("name", ["cpu-small", "state", "act"])
 def test_small_presets_build_and_count_their_parameters(name):
-    stats = {key: FeatureStats.from_array(np.random.default_rng(0).normal(size=(8, dim))) for key, dim in
-             (("state", 20), ("action", 17), ("privileged", 10))}
+    rng = np.random.default_rng(0)
+    stats = {key: FeatureStats.from_array(rng.normal(size=(8, dim))) for key, dim in (("state", 20), ("action", 17))}
+    stats["privileged"] = FeatureStats.from_array(rng.normal(size=(8, 10)))
     policy = make_policy(resolve_policy_config(load_train_config(name)), stats)
     assert policy.parameter_count() == policy.parameter_count(trainable_only=True) > 100_000

@@ -37,6 +37,7 @@ def test_lora_trains_only_adapters_and_the_merged_export_gives_the_same_actions(
     tuned = _train(capsys, tracking_uri, *common, "--steps", "6", "--init-from", base["run_id"], "--lora-rank", "4")
     assert tuned["run_id"] != base["run_id"]
     assert 0 < tuned["trainable_parameters"] < tuned["parameters"] / 2
+    assert tuned["merged_checkpoint_uri"] == tuned["checkpoint_uri"].replace("/policy", "/merged")
     params = MlflowClient(tracking_uri).get_run(tuned["run_id"]).data.params
     assert int(params["trainable_parameters"]) == tuned["trainable_parameters"] and params["lora_rank"] == "4"
 

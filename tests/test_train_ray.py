@@ -41,3 +41,13 @@ def test_a_batch_that_does_not_split_over_the_workers_is_refused(tmp_path, monke
                  *sets(STATE_TINY), "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"])  # fmt: skip
     assert code == 2
     assert "batch size 15 does not split evenly over 2 workers" in capsys.readouterr().err
+
+
+def test_an_unreachable_ray_address_is_refused_in_seconds(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    store = write_store(tmp_path / "store.zarr", episodes=1, image=(24, 32))
+    code = main(["train", "--store", str(store), "--config", "state", "--batch-size", "8", "--workers", "2",
+                 "--ray-address", "127.0.0.1:1", *sets(STATE_TINY),
+                 "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"])  # fmt: skip
+    assert code == 2
+    assert "cannot reach the Ray cluster at 127.0.0.1:1" in capsys.readouterr().err

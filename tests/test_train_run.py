@@ -99,3 +99,17 @@ def test_the_default_tracking_uri_is_sqlite_under_work(tmp_path, monkeypatch):
 def test_lora_rank_without_init_from_is_refused(tmp_path, capsys):
     assert main(["train", "--store", str(tmp_path), "--config", "state", "--lora-rank", "4"]) == 2
     assert "--lora-rank needs --init-from" in capsys.readouterr().err
+
+
+def test_the_act_baseline_trains_behind_the_same_interface(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    store = write_store(tmp_path / "store.zarr", episodes=1)
+    small_act = ["policy=act-cpu-small", "policy_overrides.image_shape=[48, 64]", "data.num_workers=0",
+                 "policy_overrides.encoder.resize_shape=null", "policy_overrides.encoder.crop_shape=[40, 56]"]  # fmt: skip
+    code = main(["train", "--store", str(store), "--config", "act", "--steps", "2", "--batch-size", "4",
+                 *sets(small_act), "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}", "--json"])  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 0, captured.err[-2000:]
+    summary = json.loads(captured.out.strip().splitlines()[-1])
+    assert summary["steps"] == 2 and np.isfinite(summary["final_loss"])
+    assert "act: act policy" in captured.err

@@ -77,9 +77,8 @@ def small_store(tmp_path_factory):
 
 
 def _small_visual_config() -> DiffusionConfig:
-    return load_policy_config(
-        "cpu-small", ["params.image_shape=[48, 64]", "params.encoder.resize_shape=null", "params.encoder.crop_shape=[44, 58]"]
-    )
+    frames = ["params.image_shape=[48, 64]", "params.encoder.resize_shape=null"]
+    return load_policy_config("cpu-small", frames + ["params.encoder.crop_shape=[44, 58]"])
 
 
 def test_dataset_samples_match_the_episode_arrays_with_padding(small_store):
@@ -134,3 +133,12 @@ def test_store_that_does_not_fit_the_config_is_refused(small_store, tmp_path):
     long = load_policy_config("state", ["params.horizon=64", "params.n_action_steps=8"])
     with pytest.raises(WindowError, match="long enough for one window of 64 steps"):
         WindowDataset(small_store, long)
+
+
+def test_store_with_another_vector_layout_is_refused(tmp_path):
+    from doorpass.layout import STATE_NAMES
+
+    shifted = StoreShapes(image=(48, 64, 3), state_names=STATE_NAMES[1:] + STATE_NAMES[:1])
+    store = EpisodeStore.open_for_writing(tmp_path / "s.zarr", shifted, "test")
+    with pytest.raises(WindowError, match="lays out state as"):
+        WindowDataset(store, load_policy_config("state"))

@@ -1,5 +1,5 @@
-# Ablation: 30 denoising steps in training and at inference (the paper's table; `paper` itself trains
-# with 100 and infers with 10).
+# Ablation (the paper's table): 30 denoising steps in training and at inference, so inference time
+# falls with the steps. (`paper` trains with 100 and infers with 10, as the paper deployed.)
 base: paper
 params:
   num_train_timesteps: 30

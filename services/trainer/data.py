@@ -102,7 +102,8 @@ def batches(
     """
     if len(dataset) < batch_size * world_size:
         raise TrainingDataError(
-            f"the {len(dataset.keys)} episodes give {len(dataset)} training windows, fewer than one batch of {batch_size}"
+            f"the {len(dataset.keys)} episodes give {len(dataset)} training windows, "
+            f"fewer than one batch of {batch_size}"
             + (f" per worker x {world_size} workers" if world_size > 1 else "")
             + ": collect more episodes or lower --batch-size"
         )

@@ -3,8 +3,9 @@
 Ray Train's ``TorchTrainer`` starts the workers and their process group (gloo on CPUs, NCCL on
 GPUs); every worker runs :func:`doorpass.services.trainer.loop.run_training` on its share of each
 batch (``batch_size / workers`` windows), and rank 0 logs to the command's MLflow run and writes its
-checkpoints, so resuming works as for one process and the summary is read back from the run. Workers read the store by path:
-on several machines it must be on a shared filesystem at the same path (``docs/training.md``).
+checkpoints, so resuming works as for one process and the summary is read back from the run.
+Workers read the store by path: on several machines it must be on a shared filesystem at the same
+path (``docs/training.md``).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from doorpass.cluster import cluster_address, ray_cluster
 from doorpass.config import config_from_mapping
 from doorpass.errors import DoorpassError
 from doorpass.services.trainer import tracking
@@ -22,7 +24,8 @@ from doorpass.services.trainer.loop import Progress, TrainJob
 
 
 class DistributedTrainingError(DoorpassError):
-    """Ray cannot be reached, or a worker of the training job failed (its reason is given)."""
+    """The batch does not split over the workers, or a worker of the training job failed (its reason
+    is given). An unreachable cluster is :class:`doorpass.cluster.RayConnectionError`."""
 
 
 def run_distributed(job: TrainJob, workers: int, ray_address: str | None) -> Progress:
@@ -36,25 +39,20 @@ def run_distributed(job: TrainJob, workers: int, ray_address: str | None) -> Pro
         raise DistributedTrainingError(
             f"batch size {config.batch_size} does not split evenly over {workers} workers"
         )
-    if not ray.is_initialized():
-        address = ray_address or os.environ.get("RAY_ADDRESS")
+    with ray_cluster(cluster_address(ray_address), num_cpus=max(workers, os.cpu_count() or 1)):
+        use_gpu = ray.cluster_resources().get("GPU", 0) >= workers
+        trainer = TorchTrainer(
+            _worker,
+            train_loop_config={"job": asdict(job)},
+            torch_config=TorchConfig(backend="nccl" if use_gpu else "gloo"),
+            scaling_config=ScalingConfig(num_workers=workers, use_gpu=use_gpu),
+            run_config=RunConfig(name=f"doorpass-train-{job.identity}", storage_path=str(Path(job.work_dir) / "ray")),
+        )
+        start_step = _last_checkpoint_step(job)
         try:
-            ray.init(address=address, log_to_driver=False)
-        except (ConnectionError, RuntimeError, ValueError) as error:
-            raise DistributedTrainingError(f"cannot reach Ray at {address or 'a new local cluster'}: {error}") from None
-    use_gpu = ray.cluster_resources().get("GPU", 0) >= workers
-    trainer = TorchTrainer(
-        _worker,
-        train_loop_config={"job": asdict(job)},
-        torch_config=TorchConfig(backend="nccl" if use_gpu else "gloo"),
-        scaling_config=ScalingConfig(num_workers=workers, use_gpu=use_gpu),
-        run_config=RunConfig(name=f"doorpass-train-{job.identity}", storage_path=str(Path(job.work_dir) / "ray")),
-    )
-    start_step = _last_checkpoint_step(job)
-    try:
-        trainer.fit()
-    except TrainingFailedError as error:
-        raise DistributedTrainingError(_worker_reason(error)) from None
+            trainer.fit()
+        except TrainingFailedError as error:
+            raise DistributedTrainingError(_worker_reason(error)) from None
     return _progress_from_run(job, config, start_step)
 
 

@@ -171,7 +171,7 @@ def run_training(job: TrainJob, rank: int = 0, world_size: int = 1, device: torc
             }
             logger.log_metrics(metrics, step=done)
             if done % config.checkpoint_every == 0 or done == config.steps:
-                state = TrainingState(done, job.identity, scheduler.state_dict(), ema.step if ema else 0)
+                state = TrainingState(done, job.identity, scheduler.state_dict())
                 folder, artifact = _write_checkpoint(job, trainee, state, work, final=done == config.steps)
                 logger.log_checkpoint(folder, artifact, done)
                 _drop_older(folder)
@@ -192,9 +192,7 @@ def _prepare(job: TrainJob, config: TrainConfig, rank: int, device: torch.device
         policy, ema_weights, ema_step = checkpoints.resumed_policy(resume, policy_config)
     else:
         stats = stats_from_json(job.stats)
-        policy = checkpoints.starting_policy(
-            policy_config, stats, job.init_from, job.lora_rank, job.tracking_uri, work
-        )
+        policy = checkpoints.starting_policy(policy_config, stats, job.init_from, job.lora_rank, job.tracking_uri, work)
     policy.to(device).train()
     o = config.optimizer
     optimizer = build_optimizer(policy.parameters(), o.lr, o.betas, o.weight_decay)
@@ -217,10 +215,14 @@ def _refuse_non_finite(loss: float, grad_norm: float, step: int, last_checkpoint
     if math.isfinite(loss) and math.isfinite(grad_norm):
         return
     what, value = ("loss", loss) if not math.isfinite(loss) else ("gradient norm", grad_norm)
-    raise TrainingDiverged(f"{what} became {value} at step {step}; stopped (last checkpoint: {last_checkpoint or 'none'})")
+    raise TrainingDiverged(
+        f"{what} became {value} at step {step}; stopped (last checkpoint: {last_checkpoint or 'none'})"
+    )
 
 
-def _write_checkpoint(job: TrainJob, trainee: _Trainee, state: TrainingState, work: Path, final: bool) -> tuple[Path, str]:
+def _write_checkpoint(
+    job: TrainJob, trainee: _Trainee, state: TrainingState, work: Path, final: bool
+) -> tuple[Path, str]:
     """Write ``<work>/checkpoints/step_<N>/`` (see :mod:`.checkpoints`); returns it and its artifact path."""
     artifact = f"checkpoints/step_{state.step:08d}"
     folder = work / artifact

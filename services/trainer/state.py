@@ -4,7 +4,8 @@ A ``training_state/`` folder beside the checkpoint's ``policy/`` holds, with no 
 
 * ``optimizer.safetensors``: AdamW's moments and step counts (:func:`doorpass.policy.checkpoint.save_optimizer`);
 * ``trainer.safetensors``: torch's RNG states as tensors, and as JSON metadata the step, the run
-  identity, the scheduler's counters, the EMA's update count, NumPy's and Python's RNG states.
+  identity, the scheduler's counters, NumPy's and Python's RNG states (the EMA's update count is
+  in the policy checkpoint's ``ema.safetensors``).
 """
 
 from __future__ import annotations
@@ -36,7 +37,6 @@ class TrainingState:
     step: int
     identity: str
     scheduler: dict[str, Any]
-    ema_step: int
 
 
 def save_state(folder: Path, state: TrainingState, optimizer: torch.optim.Optimizer) -> None:
@@ -52,7 +52,6 @@ def save_state(folder: Path, state: TrainingState, optimizer: torch.optim.Optimi
         "version": STATE_VERSION,
         "step": state.step,
         "identity": state.identity,
-        "ema_step": state.ema_step,
         "scheduler": {k: v for k, v in state.scheduler.items() if k != "lr_lambdas"},
         "numpy_rng": {"keys": keys.tolist(), "pos": int(pos), "has_gauss": int(has_gauss), "cached": float(cached)},
         "python_rng": {"version": version, "internal": list(internal), "gauss": gauss},
@@ -72,7 +71,9 @@ def load_state(folder: Path, identity: str, optimizer: torch.optim.Optimizer) ->
     if metadata.get("version") != STATE_VERSION:
         raise ResumeError(f"training state in {folder} has version {metadata.get('version')}, not {STATE_VERSION}")
     if metadata.get("identity") != identity:
-        raise ResumeError(f"training state in {folder} belongs to run identity {metadata.get('identity')}, not {identity}")
+        raise ResumeError(
+            f"training state in {folder} belongs to run identity {metadata.get('identity')}, not {identity}"
+        )
     load_optimizer(folder / OPTIMIZER_FILE, optimizer)
     torch.set_rng_state(tensors["rng/torch"])
     cuda = [tensors[k] for k in sorted(tensors) if k.startswith("rng/cuda/")]
@@ -86,5 +87,4 @@ def load_state(folder: Path, identity: str, optimizer: torch.optim.Optimizer) ->
         step=int(metadata["step"]),
         identity=identity,
         scheduler=dict(metadata["scheduler"], lr_lambdas=[None]),
-        ema_step=int(metadata["ema_step"]),
     )

@@ -150,6 +150,15 @@ class RunLogger:
 
         self._client.log_batch(self.run_id, tags=[RunTag(k, str(v)) for k, v in tags.items()])
 
+    def log_dataset(self, store: str, fingerprint: str, episodes: int, steps: int) -> None:
+        """Record the episode set as the run's training input (the UI's Datasets panel)."""
+        from mlflow.entities import Dataset, DatasetInput, InputTag
+
+        profile = json.dumps({"episodes": episodes, "steps": steps})
+        dataset = Dataset(Path(store).name, fingerprint, "local", json.dumps({"uri": store}), profile=profile)
+        tags = [InputTag("mlflow.data.context", "training")]
+        self._client.log_inputs(self.run_id, datasets=[DatasetInput(dataset, tags=tags)])
+
     def log_metrics(self, metrics: Mapping[str, float], step: int) -> None:
         from mlflow.entities import Metric
 

@@ -16,7 +16,7 @@ from doorpass.config import config_to_dict
 from doorpass.errors import DoorpassError
 from doorpass.policy.normalize import stats_to_json
 from doorpass.services.trainer import tracking
-from doorpass.services.trainer.config import TrainConfig, load_train_config, resolve_policy_config
+from doorpass.services.trainer.config import load_train_config, resolve_policy_config
 from doorpass.services.trainer.data import EpisodeSet, normalization_stats, select_episodes, training_windows
 from doorpass.services.trainer.loop import Progress, TrainJob
 
@@ -29,12 +29,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     policy_config = resolve_policy_config(config)
     tracking_uri = tracking.resolve_tracking_uri(args.tracking_uri)
     store = str(Path(args.store).resolve())
+    init_from = args.init_from
+    if init_from is not None and Path(init_from).expanduser().exists():
+        init_from = str(Path(init_from).expanduser().resolve())  # every Ray worker has its own cwd
     identity = tracking.identity(
         {
             "store": store,
             "preset": args.config,
             "config": config_to_dict(config),
-            "init_from": args.init_from,
+            "init_from": init_from,
             "lora_rank": args.lora_rank,
             "workers": args.workers,
             "run_name": args.run_name,
@@ -56,13 +59,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         episodes = select_episodes(store, config)
         windows = training_windows(store, episodes.keys, policy_config)
         logger.set_tags(_dataset_tags(episodes))
+        logger.log_dataset(str(episodes.store), episodes.fingerprint, len(episodes.keys), episodes.steps)
         logger.log_params(
             tracking.flatten(
                 {
                     "train": config_to_dict(config),
                     "policy": {"type": policy_config.name, **config_to_dict(policy_config)},
                     "preset": args.config,
-                    "init_from": args.init_from,
+                    "init_from": init_from,
                     "lora_rank": args.lora_rank,
                     "workers": args.workers,
                 }
@@ -79,7 +83,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             identity=identity,
             work_dir=str((tracking.work_dir() / "train" / identity).resolve()),
             resume_checkpoint=run_info.data.tags.get(tracking.LAST_CHECKPOINT_TAG) if resumed else None,
-            init_from=args.init_from,
+            init_from=init_from,
             lora_rank=args.lora_rank,
         )
         result = _train(job, args)
@@ -93,12 +97,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         logger.finish("FAILED", f"{type(error).__name__}: {error}")
         raise
     logger.finish("FINISHED")
-    return _summary(result, run_id, resumed, episodes, config, time.perf_counter() - started)
+    summary = _summary(result, run_id, resumed, episodes, time.perf_counter() - started)
+    if args.lora_rank is not None and result.checkpoint:
+        summary["merged_checkpoint_uri"] = f"runs:/{run_id}/{result.checkpoint}/merged"
+    return summary
 
 
 def _flag_overrides(args: argparse.Namespace) -> list[str]:
     """The dedicated flags as ``--set`` overrides (they win over the preset, ``--set`` over them)."""
-    flags = {"steps": args.steps, "batch_size": args.batch_size, "seed": args.seed, "checkpoint_every": args.checkpoint_every}
+    flags = {
+        "steps": args.steps,
+        "batch_size": args.batch_size,
+        "seed": args.seed,
+        "checkpoint_every": args.checkpoint_every,
+    }
     return [f"{key}={value}" for key, value in flags.items() if value is not None]
 
 
@@ -121,9 +133,7 @@ def _dataset_tags(episodes: EpisodeSet) -> dict[str, Any]:
     }
 
 
-def _summary(
-    result: Progress, run_id: str, resumed: bool, episodes: EpisodeSet, config: TrainConfig, seconds: float
-) -> dict[str, Any]:
+def _summary(result: Progress, run_id: str, resumed: bool, episodes: EpisodeSet, seconds: float) -> dict[str, Any]:
     summary: dict[str, Any] = {
         "run_id": run_id,
         "store": str(episodes.store),

@@ -18,12 +18,14 @@ from torch.utils.data import Dataset
 
 from doorpass.data.store import EpisodeStore
 from doorpass.errors import DoorpassError
+from doorpass.layout import ACTION_NAMES, PRIVILEGED_NAMES, STATE_NAMES
 from doorpass.policy.config import PolicyConfig
 from doorpass.policy.normalize import FeatureStats
 
 
 class WindowError(DoorpassError):
-    """A store cannot feed a policy: too few steps for one window, or shapes other than the config's."""
+    """A store cannot feed a policy: no episode long enough for one window, or cameras, image size or
+    vector layouts other than the policy's."""
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,10 @@ class WindowLayout:
 
 def window_index(lengths: Sequence[int], layout: WindowLayout) -> np.ndarray:
     """(N, 2) int64 rows (episode position in ``lengths``, window start) of every window."""
-    rows = [np.stack([np.full(len(s), e), s], axis=1) for e, s in ((e, layout.starts(n)) for e, n in enumerate(lengths))]
+    rows = []
+    for episode, length in enumerate(lengths):
+        starts = layout.starts(length)
+        rows.append(np.stack([np.full(len(starts), episode), starts], axis=1))
     return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), dtype=np.int64)
 
 
@@ -133,8 +138,12 @@ def _check_store_fits(store: EpisodeStore, config: PolicyConfig) -> None:
             f"store {store.path} holds {shapes.image[0]}x{shapes.image[1]} images; the policy config expects "
             f"{config.image_shape[0]}x{config.image_shape[1]} (set image_shape or use another store)"
         )
-    if len(shapes.state_names) != config.state_dim or len(shapes.action_names) != config.action_dim:
-        raise WindowError(
-            f"store {store.path} has {len(shapes.state_names)} state and {len(shapes.action_names)} action entries; "
-            f"the policy expects {config.state_dim} and {config.action_dim}"
-        )
+    layouts = {"state": STATE_NAMES, "action": ACTION_NAMES}
+    if config.use_privileged:
+        layouts["privileged"] = PRIVILEGED_NAMES
+    for name, expected in layouts.items():
+        stored = tuple(getattr(shapes, f"{name}_names"))
+        if stored != expected:
+            raise WindowError(
+                f"store {store.path} lays out {name} as {list(stored)}; this doorpass's policies read {list(expected)}"
+            )

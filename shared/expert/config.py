@@ -86,6 +86,16 @@ class IKConfig:
 class StageConfig:
     """Where and how far each stage goes (world frame: the wall's robot-side face is x = 0)."""
 
+    approach_speed: float = 0.3
+    """Base speed of the approach, m/s."""
+    creep_speed: float = 0.22
+    """Base speed of the last stretch to the grasp pose, m/s."""
+    pull_speed: float = 0.14
+    """Base speed backing away while the door is pulled open, m/s."""
+    grip_settle: float = 0.6
+    """Time given to fingers closing on the lever or the leaf before the hold is trusted, s."""
+    release_settle: float = 0.35
+    """Time given to fingers opening before the hand moves away, s."""
     grasp_base_x: float = -0.85
     """Base x while grasping and turning the handle, m."""
     grasp_base_y: float = 0.0
@@ -114,7 +124,7 @@ class StageConfig:
     drive_lead_in: float = 0.3
     """The drive through first goes this far along the base's heading, then curves onto the
     doorway's line over as much again, m."""
-    drive_speed: float = 0.25
+    drive_speed: float = 0.32
     """Speed of the drive through, m/s."""
     """Speed of the drive through, m/s."""
     exit_base_x: float = 0.85
@@ -144,6 +154,10 @@ class StageConfig:
     (forward, left) point, m."""
     brace_press: float = 0.015
     """... with its keypoint this far inside the leaf, so it presses, m."""
+    brace_lost: float = 0.08
+    """IK error of the sliding brace beyond which the hand gives up the leaf, m."""
+    brace_retreat: float = 0.12
+    """Giving up the brace, the hand moves this far in toward the robot and rides along, m."""
     brace_release_from_hinge: float = 0.3
     """The sliding brace lets go when it would come this close to the hinge, m."""
     committed_x: float = -0.4
@@ -160,6 +174,8 @@ class StageConfig:
     """Right arm joints (rad) in front of the handle, unfolded to in joint space before reaching."""
     left_ready: tuple[float, ...] = (-0.57, 0.02, -2.15, -2.31, -1.76, 1.64)
     """Left arm joints (rad) in front of the opened door's lever, before the hand-over."""
+    stall_time: float = 2.5
+    """A door that has not opened further for this long while being pulled is given up on, s."""
     slip_distance: float = 0.035
     """TCP farther than this from its lever keypoint counts as a slipped grasp, m."""
     door_lost_margin: float = 0.25

@@ -79,16 +79,16 @@ class EpisodeRunner:
                 break
             joint_limit_events += int(self._at_joint_limit())
             collision_events += int(self._in_unintended_contact())
+            if world.stats.breaking_contact is not None:  # the episode cannot succeed any more
+                failure = f"{expert.stage}: breaking collision {world.stats.breaking_contact}"
+                break
             if expert.failure is not None or expert.done:
                 break
         if failure is None:
             failure = expert.failure
         success = failure is None and world.progress.passed and world.stats.breaking_contact is None
         if failure is None and not success:
-            if world.stats.breaking_contact is not None:
-                failure = f"{expert.stage}: breaking collision {world.stats.breaking_contact}"
-            else:
-                failure = f"{expert.stage}: time limit of {self.sim_config.episode.time_limit:g} s"
+            failure = f"{expert.stage}: time limit of {self.sim_config.episode.time_limit:g} s"
         steps = len(states)
         height, width = (self.sim_config.images.height, self.sim_config.images.width) if render else (0, 0)
         meta = EpisodeMeta(

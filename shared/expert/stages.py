@@ -305,8 +305,13 @@ class DoorExpert:
     # ------------------------------------------------------------------ stages
     def _enter_approach(self, obs: Observation) -> None:
         s = self.config.stages
-        self._drive(obs, (s.grasp_base_x - s.unfold_clearance, s.grasp_base_y), 0.0, 0.25)
         self.scheduler.set_lift(s.lift)
+        if "right" in self.joint_space and self._joint_move_done("right", tol=0.05):
+            # after a recovery the right arm is already unfolded: straight to the grasp pose
+            self.phase = 1
+            self._drive(obs, (s.grasp_base_x, s.grasp_base_y), 0.0, s.approach_speed)
+            return
+        self._drive(obs, (s.grasp_base_x - s.unfold_clearance, s.grasp_base_y), 0.0, s.approach_speed)
 
     def _approach(self, obs: Observation) -> str | None:
         s = self.config.stages
@@ -318,7 +323,8 @@ class DoorExpert:
             self._task_space("right")
             self.weights["right"] = LEVER_FREE_AXIS
             self.posture["right"] = np.asarray(s.right_ready, float)
-            self._drive(obs, (s.grasp_base_x, s.grasp_base_y), 0.0, 0.15)
+            if self.mpc.path is None or self._base_arrived(obs):
+                self._drive(obs, (s.grasp_base_x, s.grasp_base_y), 0.0, s.creep_speed)
             self.phase = 2
         if self.phase == 2:
             self._keyframe("right", self._lever("right", 0.0, 0.0, s.pregrasp_standoff), obs)
@@ -341,7 +347,7 @@ class DoorExpert:
         self.scheduler.set_gripper("right", CLOSED)
 
     def _grasp(self, obs: Observation) -> str | None:
-        if self.stage_steps * self.dt < 0.8:
+        if self.stage_steps * self.dt < self.config.stages.grip_settle:
             return None
         if obs.grippers["right"] > 0.97:  # closed on nothing
             return self._start_recovery(obs, "missed the lever")
@@ -371,6 +377,7 @@ class DoorExpert:
         self.pull_backing = (handle_x[0] - handle_x) * s.pull_backing
         self.pull_angles = angles
         self.pull_start = obs.base_pose.copy()
+        self.pull_best, self.pull_best_step = obs.door_angle, 0
         self._joint_move("left", s.left_guard)  # the folded left hand would meet the opening leaf
         # reverse along an arc that turns the base toward the opening leaf (yaw falls to
         # pull_turn): the handle then stays in front of the right shoulder
@@ -379,7 +386,7 @@ class DoorExpert:
         step = np.diff(distance, prepend=0.0)
         x = obs.base_pose[0] - np.cumsum(np.cos(yaw) * step)
         y = obs.base_pose[1] - np.cumsum(np.sin(yaw) * step)
-        self.mpc.follow(along_polyline(np.stack([x, y], 1), 0.1, 0.2, self.dt, reverse=True))
+        self.mpc.follow(along_polyline(np.stack([x, y], 1), s.pull_speed, 0.2, self.dt, reverse=True))
 
     def _pull_open(self, obs: Observation) -> str | None:
         s = self.config.stages
@@ -387,6 +394,10 @@ class DoorExpert:
             return self._start_recovery(obs, "grasp slipped while pulling")
         if obs.latched:
             return self._start_recovery(obs, "door shut again while pulling")
+        if obs.door_angle > self.pull_best + 0.01:
+            self.pull_best, self.pull_best_step = obs.door_angle, self.stage_steps
+        elif (self.stage_steps - self.pull_best_step) * self.dt > s.stall_time:
+            return self._start_recovery(obs, "door stopped following the pull")
         backed = float(np.linalg.norm(obs.base_pose[:2] - self.pull_start[:2]))
         matching = float(np.interp(backed, self.pull_backing, self.pull_angles))
         commanded = min(matching + 0.5 * s.pull_lead, obs.door_angle + s.pull_lead, s.pull_angle)
@@ -424,13 +435,13 @@ class DoorExpert:
                 self.scheduler.set_gripper("left", CLOSED)
                 self.phase, self.phase_start = 2, self.stage_steps
         elif self.phase == 2:
-            if (self.stage_steps - self.phase_start) * self.dt > 0.8:
+            if (self.stage_steps - self.phase_start) * self.dt > s.grip_settle:
                 if obs.grippers["left"] > 0.97:
                     return self._start_recovery(obs, "left hand missed the lever")
                 self.scheduler.set_gripper("right", OPEN)
                 self.phase, self.phase_start = 3, self.stage_steps
         elif self.phase == 3:
-            if self.scheduler.grippers_arrived() and (self.stage_steps - self.phase_start) * self.dt > 0.5:
+            if self.scheduler.grippers_arrived() and (self.stage_steps - self.phase_start) * self.dt > s.release_settle:
                 return "push_open"
         return None
 
@@ -470,11 +481,11 @@ class DoorExpert:
                 self.scheduler.set_gripper("right", CLOSED)
                 self.phase, self.phase_start = 3, self.stage_steps
         elif self.phase == 3:
-            if (self.stage_steps - self.phase_start) * self.dt > 0.8:
+            if (self.stage_steps - self.phase_start) * self.dt > s.grip_settle:
                 self.scheduler.set_gripper("left", OPEN)
                 self.phase, self.phase_start = 4, self.stage_steps
         elif self.phase == 4:
-            if (self.stage_steps - self.phase_start) * self.dt > 0.6:
+            if (self.stage_steps - self.phase_start) * self.dt > s.release_settle:
                 self._keyframe("left", self._lever("left", obs.door_angle, obs.handle_angle, 0.12), obs)
                 self.phase = 5
         elif self.phase == 5:
@@ -536,7 +547,7 @@ class DoorExpert:
             if self.scheduler.arrived("left") and self.ik_error["left"] < 0.03:
                 self.scheduler.set_gripper("right", OPEN)
                 self.phase, self.phase_start = 2, self.stage_steps
-        elif self.phase == 2 and (self.stage_steps - self.phase_start) * self.dt > 0.4:
+        elif self.phase == 2 and (self.stage_steps - self.phase_start) * self.dt > s.release_settle:
             position, rotation = self.scheduler.world_pose("right", obs.base_pose)
             self._keyframe("right", (position - 0.06 * rotation[:, 2], rotation), obs)
             self.phase = 3
@@ -563,8 +574,11 @@ class DoorExpert:
         if self.phase == 0:
             brace = self._sliding_brace(obs)
             self._keyframe("left", brace, obs)
-            if self.ik_error["left"] > 0.05 or self._brace_at_hinge(obs):
-                self._stow("left", obs)
+            if self.ik_error["left"] > s.brace_lost or self._brace_at_hinge(obs):
+                # off the leaf, toward the robot, riding along; folding here would sweep into it
+                position, rotation = self.scheduler.world_pose("left", obs.base_pose)
+                inward = yaw_rotation(obs.base_pose[2]) @ np.array([0.0, -s.brace_retreat, 0.0])
+                self._keyframe("left", (position + inward, rotation), obs, frame="base")
                 self.phase = 1
         if self.world.base_through_doorway():
             self._stow("left", obs)
@@ -598,8 +612,10 @@ class DoorExpert:
                 self._keyframe(arm, (position - 0.10 * rotation[:, 2], rotation), obs)
             self.phase = 1
         elif self.phase == 1 and self.stage_steps * self.dt > 1.0:
-            for arm in ARMS:
-                self._stow(arm, obs)
+            # the left arm folds; the right goes straight back to its reaching posture
+            self._stow("left", obs)
+            self.weights["right"] = np.ones(3)
+            self._joint_move("right", self.config.stages.right_ready)
             self.mpc.stop()
             self.phase = 2
         elif self.phase == 2 and obs.latched and all(self.scheduler.arrived(a) for a in ARMS):

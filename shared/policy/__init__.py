@@ -12,6 +12,7 @@ from doorpass.policy.diffusion import DiffusionPolicy
 from doorpass.policy.normalize import DatasetStats, FeatureStats, StatsError, stats_from_json, stats_to_json
 from doorpass.policy.registry import (
     available_policies,
+    config_class,
     config_from_spec,
     load_policy_config,
     make_policy,
@@ -34,6 +35,7 @@ __all__ = [
     "PolicySpec",
     "StatsError",
     "available_policies",
+    "config_class",
     "config_from_spec",
     "load_policy_config",
     "make_policy",

@@ -38,6 +38,15 @@ def sinusoid_2d(height: int, width: int, dim: int) -> Tensor:
     return torch.cat([rows, cols], dim=-1).reshape(height * width, dim)
 
 
+def _feed_forward(config: ACTConfig) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Linear(config.dim_model, config.dim_feedforward),
+        nn.ReLU(),
+        nn.Dropout(config.dropout),
+        nn.Linear(config.dim_feedforward, config.dim_model),
+    )
+
+
 class EncoderBlock(nn.Module):
     """(B, L, d) -> (B, L, d): self-attention and a ReLU feed-forward, each residual then LayerNorm
     (ACT's post-norm). Written out rather than ``nn.TransformerEncoderLayer``, whose inference fast
@@ -47,10 +56,7 @@ class EncoderBlock(nn.Module):
         super().__init__()
         d = config.dim_model
         self.attention = nn.MultiheadAttention(d, config.n_heads, dropout=config.dropout, batch_first=True)
-        self.feed_forward = nn.Sequential(
-            nn.Linear(d, config.dim_feedforward), nn.ReLU(), nn.Dropout(config.dropout),
-            nn.Linear(config.dim_feedforward, d),
-        )
+        self.feed_forward = _feed_forward(config)
         self.norm_attention = nn.LayerNorm(d)
         self.norm_feed_forward = nn.LayerNorm(d)
         self.dropout = nn.Dropout(config.dropout)
@@ -61,17 +67,22 @@ class EncoderBlock(nn.Module):
         return self.norm_feed_forward(x + self.dropout(self.feed_forward(x)))
 
 
-class DecoderBlock(EncoderBlock):
+class DecoderBlock(nn.Module):
     """(B, T_p, d) queries, (B, L, d) memory -> (B, T_p, d): self-attention, cross-attention to the
-    memory, feed-forward; post-norm."""
+    memory, feed-forward; each residual then LayerNorm."""
 
     def __init__(self, config: ACTConfig) -> None:
-        super().__init__(config)
+        super().__init__()
         d = config.dim_model
+        self.attention = nn.MultiheadAttention(d, config.n_heads, dropout=config.dropout, batch_first=True)
         self.cross_attention = nn.MultiheadAttention(d, config.n_heads, dropout=config.dropout, batch_first=True)
+        self.feed_forward = _feed_forward(config)
+        self.norm_attention = nn.LayerNorm(d)
         self.norm_cross_attention = nn.LayerNorm(d)
+        self.norm_feed_forward = nn.LayerNorm(d)
+        self.dropout = nn.Dropout(config.dropout)
 
-    def forward(self, x: Tensor, memory: Tensor) -> Tensor:  # type: ignore[override]
+    def forward(self, x: Tensor, memory: Tensor) -> Tensor:
         attended, _ = self.attention(x, x, x, need_weights=False)
         x = self.norm_attention(x + self.dropout(attended))
         attended, _ = self.cross_attention(x, memory, memory, need_weights=False)
@@ -191,13 +202,13 @@ class ACTPolicy(Policy):
         self._ensemble = None
 
     @torch.no_grad()
-    def select_action(self, obs: Batch) -> Tensor:
+    def select_action(self, obs: Batch, generator: torch.Generator | None = None) -> Tensor:
         """(D_a,) action. With temporal ensembling a chunk is predicted every step and the action for
         now is the weighted mean of every chunk's prediction for now, weight exp(-coeff * i) for the
         i-th oldest; otherwise T_a actions are executed per chunk."""
         coeff = self.config.temporal_ensemble_coeff
         if coeff is None:
-            return super().select_action(obs)
+            return super().select_action(obs, generator)
         self._remember(obs)
         chunk = self.predict_chunk(self._history_batch())[0]  # (T_p, D_a)
         ones = torch.ones(chunk.shape[0], device=chunk.device)

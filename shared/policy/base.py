@@ -50,6 +50,8 @@ class Policy(nn.Module, ABC):
     """
 
     config_class: ClassVar[type[PolicyConfig]] = PolicyConfig
+    lora_scopes: ClassVar[tuple[str, ...]] = ()
+    """Sub-modules whose convolutions and linear layers :func:`doorpass.policy.lora.add_lora` wraps."""
 
     def __init__(self, config: PolicyConfig, stats: DatasetStats) -> None:
         super().__init__()
@@ -89,15 +91,16 @@ class Policy(nn.Module, ABC):
         self._actions.clear()
 
     @torch.no_grad()
-    def select_action(self, obs: Batch) -> Tensor:
+    def select_action(self, obs: Batch, generator: torch.Generator | None = None) -> Tensor:
         """(D_a,) action for one observation (no batch or time axis), real units.
 
         Keeps the last T_o observations (the first one repeated at an episode's start) and a queue
-        of T_a actions: a new chunk is predicted only when the queue runs empty.
+        of T_a actions: a new chunk is predicted only when the queue runs empty (with ``generator``
+        drawing its noise, as in :meth:`predict_chunk`).
         """
         self._remember(obs)
         if not self._actions:
-            chunk = self.predict_chunk(self._history_batch())
+            chunk = self.predict_chunk(self._history_batch(), generator)
             start = self.config.current_index
             self._actions.extend(chunk[0, start : start + self.config.n_action_steps])
         return self._actions.popleft()
@@ -115,6 +118,17 @@ class Policy(nn.Module, ABC):
     def parameter_count(self, trainable_only: bool = False) -> int:
         """Number of parameters (all, or only those with ``requires_grad``)."""
         return sum(p.numel() for p in self.parameters() if p.requires_grad or not trainable_only)
+
+    def parameter_counts(self) -> dict[str, int]:
+        """Parameters per top-level part (``obs_encoder``, ``noise_net``, ...) plus ``total`` and
+        ``trainable``: JSON-ready, for logging."""
+        counts: dict[str, int] = {}
+        for name, parameter in self.named_parameters():
+            part = name.split(".", 1)[0]
+            counts[part] = counts.get(part, 0) + parameter.numel()
+        counts["total"] = self.parameter_count()
+        counts["trainable"] = self.parameter_count(trainable_only=True)
+        return counts
 
     def check_batch(self, batch: Batch, with_action: bool) -> int:
         """Raise :class:`PolicyInputError` naming the first key off the config; returns B."""
@@ -146,6 +160,11 @@ class Policy(nn.Module, ABC):
             expected = (b, c.horizon, c.action_dim)
             if tuple(action.shape) != expected:
                 raise PolicyInputError(f"action: expected {expected}, got {tuple(action.shape)}")
+            is_pad = batch.get("action_is_pad")
+            if is_pad is not None and (tuple(is_pad.shape) != (b, c.horizon) or is_pad.dtype != torch.bool):
+                raise PolicyInputError(
+                    f"action_is_pad: expected ({b}, {c.horizon}) bool, got {tuple(is_pad.shape)} {is_pad.dtype}"
+                )
         return b
 
     def _remember(self, obs: Batch) -> None:

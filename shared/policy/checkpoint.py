@@ -205,7 +205,9 @@ def check_compatible(info: CheckpointInfo, expect: PolicyConfig) -> None:
         raise CheckpointMismatchError(f"{where} was trained with {key} = {theirs!r}; the config asks for {ours!r}")
 
 
-def save_optimizer(path: str | os.PathLike[str], optimizer: torch.optim.Optimizer, extra: Mapping[str, Any] | None = None) -> None:
+def save_optimizer(
+    path: str | os.PathLike[str], optimizer: torch.optim.Optimizer, extra: Mapping[str, Any] | None = None
+) -> None:
     """An optimizer's state as safetensors (tensors) plus JSON (param groups, scalars, ``extra``)."""
     state = optimizer.state_dict()
     tensors: dict[str, Tensor] = {}

@@ -25,7 +25,7 @@ class EncoderConfig:
     """Per-camera image encoder: backbone, input preprocessing, feature size."""
 
     backbone: Literal["resnet18", "convnet"] = "resnet18"
-    """``resnet18``: torchvision's ResNet-18 (the paper); ``convnet``: a 4-layer CNN for CPU presets."""
+    """``resnet18``: torchvision's ResNet-18 (the paper); ``convnet``: a small CNN for CPU presets."""
     share_across_cameras: bool = False
     """One encoder for all cameras (the paper's failing ablation) instead of one per camera."""
     pretrained_path: str | None = None
@@ -35,10 +35,11 @@ class EncoderConfig:
     resize_shape: tuple[int, int] | None = None
     """(H, W) pixels the stored frame is resized to before cropping; ``None`` keeps it."""
     crop_shape: tuple[int, int] | None = (162, 216)
-    """(H, W) pixels of the random crop (training) / centre crop (evaluation); ``None`` disables."""
+    """(H, W) pixels of the random crop (training) / centre crop (evaluation); ``None`` disables.
+    The paper gives no size; 90 % of each side is what diffusion_policy's image policies crop."""
     feature_dim: int | None = None
-    """Per-camera feature size d_cam after a linear projection; ``None`` keeps the backbone's
-    (512 for ResNet-18, ``convnet_channels[-1]`` for the CNN)."""
+    """Per-camera feature size d_cam after a linear projection; ``None`` keeps the pooled backbone
+    output (512 for ResNet-18; the flattened feature map for the CNN)."""
     convnet_channels: tuple[int, ...] = (32, 64, 128, 128)
     """Channels of the stride-2 conv layers of the ``convnet`` backbone."""
     group_norm_groups: int = 16

@@ -1,7 +1,8 @@
 """The paper's diffusion policy: p(A_t | O_t) by denoising an action chunk conditioned on observations.
 
 O_t: the last T_o observations, each o = [z_cam1, z_cam2, z_cam3, state (, privileged)] with z from
-one image encoder per camera. Training: epsilon prediction on DDPM-noised normalized chunks, k drawn
+one image encoder per camera. Training: the U-Net predicts the noise added to a DDPM-noised
+normalized chunk (the paper; ``prediction_type: sample`` predicts the clean chunk instead), k drawn
 uniformly from the K-step schedule. Inference: DDIM from Gaussian noise in ``num_inference_steps``.
 """
 

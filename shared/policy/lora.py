@@ -45,7 +45,7 @@ class LoraSettings:
 
 def lora_targets(policy: Policy) -> list[str]:
     """Full names of the layers :func:`add_lora` wraps."""
-    scopes = getattr(policy, "lora_scopes", ())
+    scopes = policy.lora_scopes
     attention_parts = {
         f"{name}.{child}" for name, module in policy.named_modules() if isinstance(module, nn.MultiheadAttention)
         for child, _ in module.named_children()

@@ -1,4 +1,4 @@
-"""The noise-prediction network: a 1D temporal U-Net over the action chunk, FiLM-conditioned on the
+"""The denoising network: a 1D temporal U-Net over the action chunk, FiLM-conditioned on the
 observation features and the denoising step.
 
 Shapes: B batch, T_p horizon, D_a action size, C channels, D_c conditioning size.
@@ -59,7 +59,7 @@ class FiLMResidualBlock(nn.Module):
 
 class ConditionalUnet1D(nn.Module):
     """epsilon_theta(A^k, k, O): (B, T_p, D_a) noisy actions, (B,) steps, (B, D_obs) observation
-    features -> (B, T_p, D_a) predicted noise.
+    features -> (B, T_p, D_a) predicted noise (or clean chunk, by the policy's ``prediction_type``).
 
     Level i works at T_p / 2^i steps with ``down_dims[i]`` channels (so T_p must be divisible by
     2^(levels - 1)). The down path runs two FiLM blocks per level and halves T between levels; the
