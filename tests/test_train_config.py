@@ -12,7 +12,7 @@ from doorpass.policy.normalize import FeatureStats
 from doorpass.policy.registry import make_policy
 from doorpass.services.trainer.config import TrainConfig, load_train_config, resolve_policy_config
 
-PAPER_TABLE = ("paper", "shared-encoder", "denoise-30", "denoise-20", "denoise-10", "act")
+PAPER_TABLE = ("paper", "shared-encoder", "denoise-100", "denoise-30", "denoise-20", "denoise-10", "act")
 
 
 def test_the_paper_preset_is_the_dataclass_defaults():
@@ -27,13 +27,14 @@ def test_every_row_of_the_paper_table_and_the_small_presets_exist():
     assert set(PAPER_TABLE) | {"cpu-small", "state"} <= set(available_presets("train"))
 
 
-@pytest.mark.parametrize("name, k", [("denoise-30", 30), ("denoise-20", 20), ("denoise-10", 10)])
-def test_denoising_ablations_train_with_k_steps_and_infer_with_ten(name, k):
-    policy = resolve_policy_config(load_train_config(name))
+@pytest.mark.parametrize("k", [100, 30, 20, 10])
+def test_denoising_ablations_train_and_infer_with_k_steps(k):
+    """The table's rows: K denoising steps in training and at inference (so inference time falls)."""
+    policy = resolve_policy_config(load_train_config(f"denoise-{k}"))
     paper = config_to_dict(DiffusionConfig())
-    assert policy.num_train_timesteps == k and policy.num_inference_steps == 10
+    assert policy.num_train_timesteps == k and policy.num_inference_steps == k
     changed = {key for key, value in config_to_dict(policy).items() if paper[key] != value}
-    assert changed == {"num_train_timesteps"}
+    assert changed <= {"num_train_timesteps", "num_inference_steps"}
 
 
 def test_shared_encoder_and_act_and_state_differ_from_paper_where_they_should():

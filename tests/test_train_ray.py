@@ -9,7 +9,7 @@ from mlflow import MlflowClient
 
 from doorpass.cli import main
 from doorpass.policy.checkpoint import load_policy
-from test_train_support import STATE_TINY, sets, write_store
+from test_train_support import STATE_TINY, run_cli, sets, write_store
 
 
 @pytest.mark.slow
@@ -43,11 +43,11 @@ def test_a_batch_that_does_not_split_over_the_workers_is_refused(tmp_path, monke
     assert "batch size 15 does not split evenly over 2 workers" in capsys.readouterr().err
 
 
-def test_an_unreachable_ray_address_is_refused_in_seconds(tmp_path, monkeypatch, capsys):
-    monkeypatch.chdir(tmp_path)
+def test_an_unreachable_ray_address_is_refused_in_seconds(tmp_path):
+    # a subprocess: this test process may already have joined the session's Ray, which is reused
     store = write_store(tmp_path / "store.zarr", episodes=1, image=(24, 32))
-    code = main(["train", "--store", str(store), "--config", "state", "--batch-size", "8", "--workers", "2",
-                 "--ray-address", "127.0.0.1:1", *sets(STATE_TINY),
-                 "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"])  # fmt: skip
-    assert code == 2
-    assert "cannot reach the Ray cluster at 127.0.0.1:1" in capsys.readouterr().err
+    args = ["train", "--store", str(store), "--config", "state", "--batch-size", "8", "--workers", "2",
+            "--ray-address", "127.0.0.1:1", *sets(STATE_TINY)]  # fmt: skip
+    done = run_cli(args, f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path, timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1] == "error: cannot reach the Ray cluster at 127.0.0.1:1: Connection refused"

@@ -1,5 +1,4 @@
-# Ablation (the paper's table): K = 10 DDPM steps in training; inference keeps 10 DDIM steps on that
-# schedule, as the paper deployed.
+# Ablation (the paper's table): the diffusion policy with 10 denoising steps in training and at
+# inference (configs/policy/denoise-10.yaml, where the value has its home).
 base: paper
-policy_overrides:
-  num_train_timesteps: 10
+policy: denoise-10

@@ -1,5 +1,4 @@
-# Ablation (the paper's table): K = 20 DDPM steps in training; inference keeps 10 DDIM steps on that
-# schedule, as the paper deployed.
+# Ablation (the paper's table): the diffusion policy with 20 denoising steps in training and at
+# inference (configs/policy/denoise-20.yaml, where the value has its home).
 base: paper
-policy_overrides:
-  num_train_timesteps: 20
+policy: denoise-20

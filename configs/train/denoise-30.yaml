@@ -1,5 +1,4 @@
-# Ablation (the paper's table): K = 30 DDPM steps in training; inference keeps 10 DDIM steps on that
-# schedule, as the paper deployed.
+# Ablation (the paper's table): the diffusion policy with 30 denoising steps in training and at
+# inference (configs/policy/denoise-30.yaml, where the value has its home).
 base: paper
-policy_overrides:
-  num_train_timesteps: 30
+policy: denoise-30

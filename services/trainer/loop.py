@@ -160,6 +160,9 @@ def run_training(job: TrainJob, rank: int = 0, world_size: int = 1, device: torc
                 ema.update(policy)
             elapsed = time.perf_counter() - started
             done = step + 1
+            checkpoint_due = done % config.checkpoint_every == 0 or done == config.steps
+            if checkpoint_due and world_size > 1:
+                _check_ranks_agree(policy, done)
             if logger is None:
                 continue
             metrics = {
@@ -170,7 +173,7 @@ def run_training(job: TrainJob, rank: int = 0, world_size: int = 1, device: torc
                 "train/data_wait_fraction": waited / elapsed,
             }
             logger.log_metrics(metrics, step=done)
-            if done % config.checkpoint_every == 0 or done == config.steps:
+            if checkpoint_due:
                 state = TrainingState(done, job.identity, scheduler.state_dict())
                 folder, artifact = _write_checkpoint(job, trainee, state, work, final=done == config.steps)
                 logger.log_checkpoint(folder, artifact, done)
@@ -248,6 +251,18 @@ def _mean_across_ranks(value: Tensor, world_size: int) -> float:
         dist.all_reduce(value)
         value /= world_size
     return float(value)
+
+
+def _check_ranks_agree(policy: Policy, step: int) -> None:
+    """Raise :class:`TrainingDiverged` unless every rank holds the same weights (DDP keeps them so)."""
+    import torch.distributed as dist
+
+    total = torch.stack([p.detach().double().sum() for p in policy.parameters()]).sum().reshape(1)
+    low, high = total.clone(), total.clone()
+    dist.all_reduce(low, op=dist.ReduceOp.MIN)
+    dist.all_reduce(high, op=dist.ReduceOp.MAX)
+    if not torch.isclose(low, high, rtol=1e-6, atol=1e-6):
+        raise TrainingDiverged(f"the workers' weights differ at step {step} (sums {float(low)} to {float(high)})")
 
 
 def _to_device(batch: Any, device: torch.device) -> Any:
