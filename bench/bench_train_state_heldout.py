@@ -4,8 +4,7 @@
     .venv/bin/python bench/bench_train_state_heldout.py --store work/expert.zarr [--holdout 2] [--steps N]
 
 Splits the store's episodes into a training store and a held-out store (the last ``--holdout``
-episodes; both written through the real store). Failed expert rollouts count too unless
-``--successes-only``: the check is whether the policy imitates the expert's actions. Then trains ``doorpass train --config state`` on the
+successful episodes; both written through the real store). Then trains ``doorpass train --config state`` on the
 first with the real command and MLflow (sqlite in a scratch folder), then predicts every held-out
 window with the EMA weights (10 DDIM steps) and prints the error of the T_a executed actions in
 the policy's normalized units (min-max: the training range maps to [-1, 1]) against a baseline in
@@ -37,17 +36,15 @@ GROUPS = {
 """Action entries by body part (:data:`doorpass.layout.ACTION_NAMES`)."""
 
 
-def split(source: Path, folder: Path, holdout: int, include_failed: bool) -> tuple[Path, Path, list[str]]:
+def split(source: Path, folder: Path, holdout: int) -> tuple[Path, Path, list[str]]:
     store = EpisodeStore.open(source)
-    keys = store.keys("success") + (store.keys("failed") if include_failed else [])
+    keys = store.keys("success")
     if len(keys) <= holdout:
-        sys.exit(f"store {source} has {len(keys)} episodes; need more than --holdout {holdout}")
+        sys.exit(f"store {source} has {len(keys)} successful episodes; need more than --holdout {holdout}")
     paths = folder / "train.zarr", folder / "heldout.zarr"
     targets = [EpisodeStore.open_for_writing(p, store.shapes, preset="bench") for p in paths]
     for position, key in enumerate(keys):
-        episode = store.read_episode(key)
-        episode.meta.success = True  # both stores are training data for this check
-        targets[position >= len(keys) - holdout].write(episode)
+        targets[position >= len(keys) - holdout].write(store.read_episode(key))
     return paths[0], paths[1], keys[-holdout:]
 
 
@@ -82,11 +79,10 @@ def main() -> None:
     parser.add_argument("--store", required=True, type=Path)
     parser.add_argument("--holdout", type=int, default=2)
     parser.add_argument("--steps", type=int, default=None, help="training steps (default: the state preset's)")
-    parser.add_argument("--successes-only", action="store_true", help="leave the expert's failed episodes out")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
-        train_store, heldout_store, held = split(args.store, folder, args.holdout, not args.successes_only)
+        train_store, heldout_store, held = split(args.store, folder, args.holdout)
         command = [sys.executable, "-m", "doorpass.cli", "train", "--store", str(train_store), "--config", "state",
                    "--tracking-uri", f"sqlite:///{folder / 'mlflow.db'}", "--json"]  # fmt: skip
         if args.steps:

@@ -10,7 +10,7 @@ from doorpass.cli import main
 from doorpass.data import EpisodeStore, StoreShapes
 from doorpass.data.synthetic import synthetic_episode
 from doorpass.services.trainer import tracking
-from test_train_support import STATE_TINY, VISUAL_TINY, sets, write_store
+from train_support import STATE_TINY, VISUAL_TINY, sets, write_store
 
 
 @pytest.fixture(scope="module")

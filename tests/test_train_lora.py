@@ -12,7 +12,7 @@ from mlflow import MlflowClient
 from doorpass.cli import main
 from doorpass.policy.checkpoint import load_policy, load_tensors
 from doorpass.services.trainer.checkpoints import InitSourceError, resolve_init_source
-from test_train_support import VISUAL_TINY, sets, write_store
+from train_support import VISUAL_TINY, sets, write_store
 
 
 def _train(capsys, tracking_uri, *args):

@@ -9,7 +9,7 @@ from mlflow import MlflowClient
 
 from doorpass.cli import main
 from doorpass.policy.checkpoint import load_policy
-from test_train_support import STATE_TINY, run_cli, sets, write_store
+from train_support import STATE_TINY, run_cli, sets, write_store
 
 
 @pytest.mark.slow

@@ -15,7 +15,7 @@ from mlflow import MlflowClient
 
 from doorpass.policy.checkpoint import load_tensors
 from doorpass.services.trainer import tracking
-from test_train_support import STATE_TINY, run_cli, sets, summary_of, write_store
+from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
 
 STEPS = 150
 EVERY = 10

@@ -14,7 +14,7 @@ from mlflow import MlflowClient
 from doorpass.cli import main
 from doorpass.data import EpisodeStore
 from doorpass.services.trainer import tracking
-from test_train_support import sets, write_store
+from train_support import sets, write_store
 
 STEPS = 150
 LEARNS = ["policy_overrides.down_dims=[64, 128]", "policy_overrides.diffusion_step_embed_dim=32", "data.num_workers=0",

@@ -54,8 +54,6 @@ class DataConfig:
     """Batches each worker keeps ready."""
     min_episodes: int = 1
     """Refuse to train on a store with fewer successful episodes than this."""
-    include_failed: bool = False
-    """Also train on episodes the expert failed (kept apart by default)."""
 
 
 @dataclass

@@ -15,7 +15,6 @@ import numpy as np
 import torch
 
 from doorpass.data import EpisodeStore, StoreError
-from doorpass.data.schema import sort_keys
 from doorpass.data.windows import WindowDataset
 from doorpass.errors import DoorpassError
 from doorpass.policy.config import PolicyConfig
@@ -48,13 +47,10 @@ def select_episodes(store_path: str, config: TrainConfig) -> EpisodeSet:
         store = EpisodeStore.open(store_path)
     except StoreError as error:
         raise TrainingDataError(str(error)) from None
-    keys = store.keys("success")
-    if config.data.include_failed:
-        keys = sort_keys(keys + store.keys("failed"))
+    keys = store.keys("success")  # the expert's failures are kept apart and never trained on
     if len(keys) < config.data.min_episodes:
-        kinds = "episodes" if config.data.include_failed else "successful episodes"
         raise TrainingDataError(
-            f"store {store_path} holds {len(keys)} {kinds}; training needs at least "
+            f"store {store_path} holds {len(keys)} successful episodes; training needs at least "
             f"{config.data.min_episodes} (data.min_episodes)"
         )
     steps = sum(store.steps(key) for key in keys)
