@@ -1,8 +1,9 @@
 """Which episodes a run trains on, their training windows, and the loader that feeds them.
 
-The episode set is read from the store when a run starts (or resumes), so episodes collected while
-a run was down are used after it resumes; its fingerprint is logged with the run. Normalization
-statistics are computed once, when a run starts from scratch, and then travel inside the model.
+The episode set is read from the store when a run starts (or resumes) and again at every checkpoint,
+so a run trains on a store that is still being collected into; its fingerprint is logged with the
+run each time it changes. Normalization statistics are computed once, when a run starts from
+scratch, and then travel inside the model.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -55,6 +57,16 @@ def select_episodes(store_path: str, config: TrainConfig) -> EpisodeSet:
         )
     steps = sum(store.steps(key) for key in keys)
     return EpisodeSet(Path(store_path).resolve(), tuple(keys), store.fingerprint(keys), steps)
+
+
+def dataset_tags(episodes: EpisodeSet) -> dict[str, Any]:
+    """MLflow tags naming the data a run trains on."""
+    return {
+        "doorpass.dataset.store": str(episodes.store),
+        "doorpass.dataset.fingerprint": episodes.fingerprint,
+        "doorpass.dataset.episodes": len(episodes.keys),
+        "doorpass.dataset.steps": episodes.steps,
+    }
 
 
 def training_windows(store: str | Path, keys: Sequence[str], policy: PolicyConfig) -> WindowDataset:

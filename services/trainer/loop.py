@@ -13,6 +13,7 @@ import math
 import shutil
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from doorpass.policy.ema import EMA
 from doorpass.policy.normalize import stats_from_json
 from doorpass.services.trainer import checkpoints, tracking
 from doorpass.services.trainer.config import TrainConfig, resolve_policy_config
-from doorpass.services.trainer.data import batches, training_windows
+from doorpass.services.trainer.data import EpisodeSet, batches, dataset_tags, select_episodes, training_windows
 from doorpass.services.trainer.optim import build_optimizer, build_scheduler
 from doorpass.services.trainer.state import TrainingState, load_state, save_state
 
@@ -125,16 +126,8 @@ def run_training(job: TrainJob, rank: int = 0, world_size: int = 1, device: torc
     if world_size > 1:
         ids = [device.index] if device.type == "cuda" else None
         module = nn.parallel.DistributedDataParallel(module, device_ids=ids)
-    stream = batches(
-        training_windows(job.store, job.episode_keys, policy.config),
-        config.batch_size // world_size,
-        config.data.num_workers,
-        config.data.prefetch_factor,
-        seed=config.seed,
-        start_step=trainee.start_step,
-        rank=rank,
-        world_size=world_size,
-    )
+    episode_keys = tuple(job.episode_keys)
+    stream = _batch_stream(job, config, policy, episode_keys, trainee.start_step, rank, world_size)
     bf16 = config.bf16 and device.type == "cuda"
     autocast = torch.autocast("cuda", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
     clip = config.optimizer.max_grad_norm if config.optimizer.max_grad_norm is not None else math.inf
@@ -163,6 +156,16 @@ def run_training(job: TrainJob, rank: int = 0, world_size: int = 1, device: torc
             checkpoint_due = done % config.checkpoint_every == 0 or done == config.steps
             if checkpoint_due and world_size > 1:
                 _check_ranks_agree(policy, done)
+            grown = None
+            if checkpoint_due and done < config.steps:
+                grown = _grown_episode_set(job, config, episode_keys, world_size, device)
+            if grown is not None:
+                stream.close()
+                episode_keys = grown.keys
+                stream = _batch_stream(job, config, policy, episode_keys, done, rank, world_size)
+                if logger is not None:
+                    logger.set_tags(dataset_tags(grown))
+                    print(f"store grew: {len(episode_keys)} episodes from step {done} on", file=sys.stderr)
             if logger is None:
                 continue
             metrics = {
@@ -183,6 +186,49 @@ def run_training(job: TrainJob, rank: int = 0, world_size: int = 1, device: torc
         if logger is not None:
             logger.flush()
     return result
+
+
+def _batch_stream(
+    job: TrainJob,
+    config: TrainConfig,
+    policy: Policy,
+    episode_keys: tuple[str, ...],
+    start_step: int,
+    rank: int,
+    world_size: int,
+) -> Iterator[dict]:
+    """This rank's batches of the windows of ``episode_keys`` from ``start_step`` on."""
+    return batches(
+        training_windows(job.store, episode_keys, policy.config),
+        config.batch_size // world_size,
+        config.data.num_workers,
+        config.data.prefetch_factor,
+        seed=config.seed,
+        start_step=start_step,
+        rank=rank,
+        world_size=world_size,
+    )
+
+
+def _grown_episode_set(
+    job: TrainJob, config: TrainConfig, episode_keys: tuple[str, ...], world_size: int, device: torch.device
+) -> EpisodeSet | None:
+    """The store's episode set if it grew since ``episode_keys``, else ``None``.
+
+    Every rank lists the store itself; in a distributed run the new set is taken only when every
+    rank listed the same one (compared by fingerprint), so all ranks keep training on equal data.
+    """
+    episodes = select_episodes(job.store, config)
+    grown = episodes.keys != episode_keys
+    if world_size > 1:
+        import torch.distributed as dist
+
+        mark = torch.tensor([int(episodes.fingerprint, 16) >> 4], dtype=torch.int64, device=device)
+        low, high = mark.clone(), mark.clone()
+        dist.all_reduce(low, op=dist.ReduceOp.MIN)
+        dist.all_reduce(high, op=dist.ReduceOp.MAX)
+        grown = grown and bool(low == high)
+    return episodes if grown else None
 
 
 def _prepare(job: TrainJob, config: TrainConfig, rank: int, device: torch.device, work: Path) -> _Trainee:

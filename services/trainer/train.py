@@ -17,7 +17,13 @@ from doorpass.errors import DoorpassError
 from doorpass.policy.normalize import stats_to_json
 from doorpass.services.trainer import tracking
 from doorpass.services.trainer.config import load_train_config, resolve_policy_config
-from doorpass.services.trainer.data import EpisodeSet, normalization_stats, select_episodes, training_windows
+from doorpass.services.trainer.data import (
+    EpisodeSet,
+    dataset_tags,
+    normalization_stats,
+    select_episodes,
+    training_windows,
+)
 from doorpass.services.trainer.loop import Progress, TrainJob
 
 
@@ -58,7 +64,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     try:
         episodes = select_episodes(store, config)
         windows = training_windows(store, episodes.keys, policy_config)
-        logger.set_tags(_dataset_tags(episodes))
+        logger.set_tags(dataset_tags(episodes))
         logger.log_dataset(str(episodes.store), episodes.fingerprint, len(episodes.keys), episodes.steps)
         logger.log_params(
             tracking.flatten(
@@ -122,15 +128,6 @@ def _train(job: TrainJob, args: argparse.Namespace) -> Progress:
     from doorpass.services.trainer.loop import run_training
 
     return run_training(job)
-
-
-def _dataset_tags(episodes: EpisodeSet) -> dict[str, Any]:
-    return {
-        "doorpass.dataset.store": str(episodes.store),
-        "doorpass.dataset.fingerprint": episodes.fingerprint,
-        "doorpass.dataset.episodes": len(episodes.keys),
-        "doorpass.dataset.steps": episodes.steps,
-    }
 
 
 def _summary(result: Progress, run_id: str, resumed: bool, episodes: EpisodeSet, seconds: float) -> dict[str, Any]:
