@@ -88,10 +88,9 @@ def main() -> None:
         config = load_policy_config(preset)
         policy = make_policy(config, _stats(config)).eval()
         obs = _observation(config)
-        encoders = sum(
-            p.numel() for n, p in policy.named_parameters() if n.startswith(("obs_encoder.", "backbones."))
-        )
-        row = {"preset": preset, "policy": policy.name, "parameters": policy.parameter_count()}
+        counts = policy.parameter_counts()
+        encoders = counts.get("obs_encoder", 0) + counts.get("backbones", 0)
+        row = {"preset": preset, "policy": policy.name, "parameters": counts["total"]}
         row["encoder_parameters"] = encoders
         print(f"{preset}: {row['parameters'] / 1e6:.2f} M parameters ({encoders / 1e6:.2f} M in image encoders)")
         results.append(row)

@@ -23,7 +23,7 @@ os.environ.setdefault("LP_NUM_THREADS", "1")
 
 import numpy as np
 
-from doorpass.data import EpisodeStore, StoreShapes
+from doorpass.data import EpisodeStore, StoreShapes, episode_key
 from doorpass.data.episode_io import pack_episode
 from doorpass.expert.rollout import run_episode
 from doorpass.layout import CAMERAS
@@ -67,11 +67,13 @@ def main() -> None:
     print(f"one writer serves       {rollout_s / commit_s:7.0f} rollout workers before committing is its bottleneck")
     print(f"compression ratio       {raw / stored:7.1f}  ({raw / 2**20:.0f} MiB -> {stored / 2**20:.1f} MiB)")
 
-    keys = store.keys("success") + store.keys("failed")
+    keys = [episode_key(e.meta.collection_seed, e.meta.index) for e in episodes]  # keys[e] is episodes[e]
     reader = EpisodeStore.open(store.path)
     rng = np.random.default_rng(0)
-    picks = [(int(rng.integers(len(keys))), 0) for _ in range(args.windows)]
-    picks = [(e, int(rng.integers(0, reader.steps(keys[e]) - HORIZON))) for e, _ in picks]
+    picks = []
+    for _ in range(args.windows):
+        e = int(rng.integers(len(keys)))
+        picks.append((e, int(rng.integers(0, reader.steps(keys[e]) - HORIZON))))
 
     def from_store(e: int, start: int) -> None:
         key = keys[e]

@@ -84,6 +84,6 @@ def _stage(*command: str) -> dict[str, Any]:
     lines = result.stdout.strip().splitlines()
     if result.returncode != 0 or not lines:
         raise DemoStageFailed(f"demo stage 'doorpass {command[0]}' failed (exit {result.returncode})")
-    for line in lines[:-1]:
-        print(line, file=sys.stderr)
+    for line in lines:
+        print(f"  {line}", file=sys.stderr)
     return json.loads(lines[-1])

@@ -12,13 +12,15 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+from collections.abc import Callable
 from typing import Any
 
 from doorpass.commandline import add_common
 from doorpass.errors import DoorpassError
 
-DEFAULT_JOB_SERVER = "http://127.0.0.1:8265"
 JOB_SERVER_PORT = 8265
+"""Port of a Ray head's dashboard, where its job server listens."""
+DEFAULT_JOB_SERVER = f"http://127.0.0.1:{JOB_SERVER_PORT}"
 
 
 class JobError(DoorpassError):
@@ -108,7 +110,7 @@ def job_server(flag: str | None) -> str:
     return address if "://" in address else f"http://{address}"
 
 
-def _call(address: str, request: Any) -> Any:
+def _call(address: str, request: Callable[[Any], Any]) -> Any:
     """Run ``request(client)`` against the job server at ``address``; failures become one line."""
     from doorpass.cluster import check_reachable
 

@@ -46,6 +46,7 @@ WAIT_FOR_NODES = textwrap.dedent(
     """
 )
 
+
 def free_ports(count: int) -> list[int]:
     sockets = [socket.socket() for _ in range(count)]
     for s in sockets:

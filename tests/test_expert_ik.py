@@ -79,6 +79,7 @@ def test_unreachable_target_fails_softly(world):
     posture = {arm: arm_q(world, qpos, arm) for arm in ARMS}
     for _ in range(30):
         result = ik.solve(qpos, {"right": far, "left": left}, posture, 0.25)
+        assert result.solved
     assert result.position_error["right"] > 0.5
     ranges = world.model.jnt_range[[world.model.joint(n).id for n in names.arm_joints("right")]]
     assert np.all(result.arms["right"] >= ranges[:, 0] - 1e-6) and np.all(result.arms["right"] <= ranges[:, 1] + 1e-6)

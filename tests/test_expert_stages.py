@@ -8,7 +8,7 @@ import pytest
 from doorpass.expert.config import ExpertConfig
 from doorpass.expert.rollout import EpisodeRunner, run_episode
 from doorpass.expert.stages import STAGES
-from doorpass.layout import CAMERAS
+from doorpass.layout import CAMERAS, PRIVILEGED_NAMES, index
 from doorpass.sim.config import load_sim_config
 
 
@@ -48,9 +48,10 @@ def test_opens_the_door_and_drives_through():
         assert np.all(episode.stage[start:end] == STAGES.index(name))
     np.testing.assert_allclose(np.diff(episode.timestamp), 0.1, atol=1e-9)
     # the privileged record: the door rose from shut; the base ended past the wall
-    assert episode.privileged[0, 0] == pytest.approx(0.0, abs=1e-3)
-    assert episode.privileged[:, 0].max() > 1.3
-    assert episode.privileged[-1, 4] > 0.4
+    door_angle = episode.privileged[:, index(PRIVILEGED_NAMES, "door_angle")]
+    assert door_angle[0] == pytest.approx(0.0, abs=1e-3)
+    assert door_angle.max() > 1.3
+    assert episode.privileged[-1, index(PRIVILEGED_NAMES, "base_x")] > 0.4
 
 
 def test_unreachable_handle_is_a_reported_failure():

@@ -113,11 +113,11 @@ def test_damaged_foreign_or_future_checkpoints_are_refused(tmp_path):
 
 def test_optimizer_state_round_trip_resumes_identically(tmp_path):
     policy, _, optimizer, batch = _trained("state")
-    save_optimizer(tmp_path / "optimizer.safetensors", optimizer, extra={"step": 3})
+    save_optimizer(tmp_path / "optimizer.safetensors", optimizer)
     save_policy(tmp_path / "ckpt", policy)
     resumed = load_policy(tmp_path / "ckpt", weights="model").train()
     resumed_optimizer = torch.optim.AdamW(resumed.parameters(), lr=1e-3)
-    assert load_optimizer(tmp_path / "optimizer.safetensors", resumed_optimizer) == {"step": 3}
+    load_optimizer(tmp_path / "optimizer.safetensors", resumed_optimizer)
     for model, opt in ((policy, optimizer), (resumed, resumed_optimizer)):
         opt.zero_grad()
         torch.manual_seed(7)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from doorpass.layout import ACTION_NAMES, STATE_NAMES, index
+from doorpass.layout import ACTION_NAMES, PRIVILEGED_NAMES, STATE_NAMES, index
 from doorpass.sim import DoorWorld, draw_scene, load_sim_config, names
 
 
@@ -28,7 +28,7 @@ def _drive(world: DoorWorld, v: float, omega: float, seconds: float) -> list[flo
     lateral = []
     for _ in range(int(round(seconds / world.control_dt))):
         world.step()
-        yaw = world.privileged()[6]
+        yaw = world.privileged()[index(PRIVILEGED_NAMES, "base_yaw")]
         qvel = world.data.qvel[world.model.jnt_dofadr[[world.model.joint(j).id for j in names.BASE_JOINTS[:2]]]]
         lateral.append(abs(-math.sin(yaw) * qvel[0] + math.cos(yaw) * qvel[1]))
     return lateral
@@ -108,3 +108,10 @@ def test_control_rate_is_configurable_and_must_fit_the_physics_step():
     assert fast.time == pytest.approx(0.05)
     with pytest.raises(ConfigError, match="control_hz"):
         DoorWorld(load_sim_config("none", ["control.control_hz=7"]))
+
+
+def test_time_limit_shorter_than_one_control_period_is_refused():
+    from doorpass.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="episode.time_limit=0.04 s"):
+        DoorWorld(load_sim_config("none", ["episode.time_limit=0.04"]))

@@ -43,7 +43,7 @@ def _pull_at_handle(world: DoorWorld, force: float) -> None:
 
 
 def _press_handle(world: DoorWorld, torque: float) -> None:
-    """Torque about the lever's axis pressing it down (negative handle angle) , N·m."""
+    """Torque of ``torque`` N·m about the lever's axis pressing it down (negative handle angle)."""
     m, d = world.model, world.data
     handle = m.body(names.HANDLE_BODY).id
     axis = d.xaxis[m.joint(names.HANDLE_JOINT).id]
@@ -139,7 +139,8 @@ def test_door_held_open_needs_a_plausible_force(world):
 
 
 def _close_from_60_degrees(world: DoorWorld, scene) -> tuple[float | None, float, float]:
-    """(latch time s or None, peak speed, speed within 0.05 rad of shut) of a door let go at 60°."""
+    """(latch time s or None, peak speed rad/s, speed within 0.05 rad of shut rad/s) of a door let go
+    at 60°."""
     world.reset(dataclasses.replace(scene, start_x=-3.0))
     m, d = world.model, world.data
     d.eq_active[m.equality(names.LATCH_EQUALITY).id] = 0

@@ -14,7 +14,7 @@ import pytest
 
 import doorpass  # noqa: F401  (registers doorpass/DoorPass-v0)
 from doorpass.layout import ACTION_NAMES, CAMERAS, PRIVILEGED_NAMES, STATE_NAMES, index
-from doorpass.sim import draw_scene
+from doorpass.sim import draw_scene, names
 
 
 @pytest.fixture(scope="module")
@@ -163,7 +163,7 @@ def test_unknown_scenario_and_preset_are_refused():
         gym.make("doorpass/DoorPass-v0", preset="nope")
 
 
-def test_scene_draw_is_independent_of_the_world():
+def test_draw_scene_is_a_function_of_config_and_seed_alone():
     from doorpass.sim import load_sim_config
 
     config = load_sim_config("paper")
@@ -188,8 +188,8 @@ def test_robot_in_its_home_pose_fits_through_the_open_doorway(env):
     env.reset(seed=0)
     world = env.unwrapped.world
     m, d = world.model, world.data
-    d.eq_active[m.equality("door_latch").id] = 0
-    hinge = m.joint("door_hinge")
+    d.eq_active[m.equality(names.LATCH_EQUALITY).id] = 0
+    hinge = m.joint(names.DOOR_HINGE_JOINT)
     action = world.hold_action()
     action[index(ACTION_NAMES, "base_v")] = 0.4
     for _ in range(60):

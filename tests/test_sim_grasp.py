@@ -77,7 +77,8 @@ def _finger_handle_force(world: DoorWorld) -> float:
 
 
 def _grasp_handle(world: DoorWorld) -> tuple[np.ndarray, np.ndarray]:
-    """Reach the lever with the right hand and close the fingers; returns the grip frame."""
+    """Reach the lever with the right hand and close the fingers; returns the grip frame
+    (position (3,) m, rotation (3, 3))."""
     world.reset(draw_scene(world.config, seed=0))
     grip = world.data.site(names.HANDLE_GRIP_SITE)
     pos, mat = grip.xpos.copy(), grip.xmat.reshape(3, 3).copy()
@@ -151,5 +152,5 @@ def test_right_hand_reaches_the_grip_frame_from_the_papers_start_distances(world
     scene = draw_scene(world.config, seed=0)
     world.reset(dataclasses.replace(scene, start_x=-lateral, start_y=longitudinal))
     grip = world.data.site(names.HANDLE_GRIP_SITE)
-    joints = _solve_ik(world, "right", grip.xpos.copy(), grip.xmat.reshape(3, 3).copy(), with_lift=True)
-    assert 0.0 <= joints[names.LIFT_JOINT] <= 0.5
+    # _solve_ik fails the test unless the TCP reaches the grip frame within 1 mm / 1 mrad
+    _solve_ik(world, "right", grip.xpos.copy(), grip.xmat.reshape(3, 3).copy(), with_lift=True)

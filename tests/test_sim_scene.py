@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from doorpass.config import available_presets
+from doorpass.layout import PRIVILEGED_NAMES, index
 from doorpass.sim import DoorWorld, draw_scene, load_sim_config, names
 
 
@@ -101,7 +102,7 @@ def test_world_applies_the_scene_to_the_model(paper):
     assert np.allclose(m.geom_rgba[m.geom(names.DOOR_LEAF_GEOM).id, :3], scene.door_rgb)
     active = [bool(m.light_active[m.light(n).id]) for n in names.LIGHTS]
     assert sum(active) == len(scene.lights)
-    x, y, yaw = world.privileged()[4:7]
+    x, y, yaw = (world.privileged()[index(PRIVILEGED_NAMES, n)] for n in ("base_x", "base_y", "base_yaw"))
     assert (x, y, yaw) == pytest.approx((scene.start_x, scene.start_y, scene.start_yaw), abs=1e-6)
     assert world.latched() and world.door_angle() == pytest.approx(0.0, abs=1e-6)
     world.close()

@@ -18,7 +18,6 @@ from doorpass.data import (
     SCHEMA_VERSION,
     EpisodeStore,
     StoreError,
-    StoreFullError,
     StoreMismatchError,
     StoreShapes,
     episode_key,
@@ -246,3 +245,18 @@ def test_frames_read_from_shard_files_equal_what_zarr_reads(tmp_path, steps):
         np.testing.assert_array_equal(reader.read(key, "images/head", start, stop), zarr_array[start:stop])
     np.testing.assert_array_equal(reader.read(key, "images/head"), noise)
     np.testing.assert_array_equal(reader.read(key, "images/head", -3), noise[-3:])
+
+
+def test_abandoned_staging_is_removed_even_when_the_host_name_has_dots(tmp_path, monkeypatch):
+    monkeypatch.setattr("doorpass.data.store.socket.gethostname", lambda: "node7.cluster.local")
+    path = tmp_path / "s.zarr"
+    EpisodeStore.open_for_writing(path, SHAPES, "paper")
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    abandoned = path / "staging" / f"c0-e000001.node7.cluster.local.{dead.pid}.0123abcd"
+    in_progress = path / "staging" / f"c0-e000002.node7.cluster.local.{os.getpid()}.4567cdef"
+    other_host = path / "staging" / f"c0-e000003.node8.cluster.local.{dead.pid}.89abcdef"
+    for folder in (abandoned, in_progress, other_host):
+        (folder / "images").mkdir(parents=True)
+    EpisodeStore.open_for_writing(path, SHAPES, "paper")
+    assert sorted(staged(path)) == sorted([in_progress, other_host])

@@ -43,7 +43,7 @@ def test_a_batch_that_does_not_split_over_the_workers_is_refused(tmp_path, monke
     assert "batch size 15 does not split evenly over 2 workers" in capsys.readouterr().err
 
 
-def test_an_unreachable_ray_address_is_refused_in_seconds(tmp_path):
+def test_an_unreachable_ray_address_is_refused(tmp_path):
     # a subprocess: this test process may already have joined the session's Ray, which is reused
     store = write_store(tmp_path / "store.zarr", episodes=1, image=(24, 32))
     args = ["train", "--store", str(store), "--config", "state", "--batch-size", "8", "--workers", "2",

@@ -3,7 +3,6 @@
 base: paper
 policy: state
 steps: 3000
-batch_size: 64
 checkpoint_every: 1000
 optimizer:
   lr: 3.0e-4

@@ -1,9 +1,13 @@
 # Image for every node of a doorpass Ray cluster (head and rollout workers).
 #   docker build -f deploy/ray/Dockerfile -t doorpass:0.1.0 .
 FROM rayproject/ray:2.61.0-py311
-# Mesa's EGL for offscreen MuJoCo rendering on CPUs.
+# Mesa's EGL for offscreen MuJoCo rendering on CPUs: libegl1 is only glvnd's dispatcher, the
+# Mesa EGL vendor (libegl-mesa0) and its software rasterizer (libgl1-mesa-dri) are named because
+# --no-install-recommends would leave them out. deploy/ray/Dockerfile.dockerignore keeps the
+# checkout's .venv and .git out of the build context.
 USER root
-RUN apt-get update && apt-get install -y --no-install-recommends libegl1 libgl1 libglvnd0 \
+RUN apt-get update && apt-get install -y --no-install-recommends \
+        libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libglvnd0 \
     && rm -rf /var/lib/apt/lists/*
 USER ray
 COPY --chown=ray . /home/ray/doorpass

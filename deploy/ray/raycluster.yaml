@@ -63,11 +63,8 @@ spec:
           containers:
             - name: ray-worker
               image: doorpass:0.1.0
-              env:
-                - {name: MUJOCO_GL, value: egl}
-                - {name: LP_NUM_THREADS, value: "1"}
-                - {name: OMP_NUM_THREADS, value: "1"}
-              # One rollout per CPU: each Ray worker renders and simulates single-threaded.
+              # One rollout per CPU: each Ray worker renders and simulates single-threaded
+              # (MUJOCO_GL=egl, LP_NUM_THREADS=OMP_NUM_THREADS=1 from the image and the collector).
               resources:
                 requests: {cpu: "8", memory: 16Gi}
                 limits: {cpu: "8", memory: 16Gi}

@@ -19,7 +19,7 @@ from typing import Any
 
 from doorpass.commandline import progress
 from doorpass.data import EpisodeStore, StoreShapes, parse_key
-from doorpass.data.store import WriteResult
+from doorpass.data.store import Kind, WriteResult
 from doorpass.errors import DoorpassError
 
 HELD_OUT_SCENARIOS: tuple[str, ...] = ("unseen_colors",)
@@ -80,13 +80,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def missing_indices(store: EpisodeStore, seed: int, episodes: int) -> list[int]:
     """Indices 0 .. episodes-1 of collection ``seed`` not yet in the store (kept or failed)."""
-    present = {
-        index
-        for kind in ("success", "failed")
-        for collection_seed, index in map(parse_key, store.keys(kind))  # type: ignore[arg-type]
-        if collection_seed == seed
-    }
+    present = set(_committed_indices(store, seed, "success")) | set(_committed_indices(store, seed, "failed"))
     return [index for index in range(episodes) if index not in present]
+
+
+def _committed_indices(store: EpisodeStore, seed: int, kind: Kind) -> list[int]:
+    """Indices of the committed episodes of ``kind`` of collection ``seed``."""
+    return [index for collection_seed, index in map(parse_key, store.keys(kind)) if collection_seed == seed]
 
 
 def collect(request: CollectionRequest, rollout: Any) -> dict[str, Any]:
@@ -170,10 +170,8 @@ def _summary(
     committed = [r for r in written if r.committed]
     raw = sum(r.raw_bytes for r in committed)
     stored = sum(r.stored_bytes for r in committed)
-    ours = {
-        kind: [k for k in store.keys(kind) if parse_key(k)[0] == request.seed and parse_key(k)[1] < request.episodes]
-        for kind in ("success", "failed")
-    }
+    kinds: tuple[Kind, ...] = ("success", "failed")
+    ours = {kind: [i for i in _committed_indices(store, request.seed, kind) if i < request.episodes] for kind in kinds}
     successes = len(ours["success"])
     in_store = successes + len(ours["failed"])
     return {

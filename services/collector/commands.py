@@ -8,8 +8,8 @@ from doorpass.commandline import (
     add_common,
     add_overrides,
     add_ray,
-    non_negative_int,
     lazy_handler,
+    non_negative_int,
     positive_int,
 )
 
@@ -19,7 +19,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "expert", help="run the expert alone and report success and per-stage results"
     )
     expert.add_argument("--episodes", type=positive_int, default=10, help="episodes to run (default: 10)")
-    expert.add_argument("--seed", type=non_negative_int, default=0, help="seed of the first scene (default: 0)")
+    expert.add_argument(
+        "--seed", type=non_negative_int, default=0, help="collection seed, as for collect (default: 0)"
+    )
     expert.add_argument("--preset", default="paper", help="sim preset under configs/sim (default: paper)")
     expert.add_argument(
         "--scenario", default="nominal", help="nominal | disturbance | unseen_colors (default: nominal)"

@@ -2,7 +2,7 @@
 training data in the diffusion_policy replay-buffer layout.
 
 The export is a zarr group (format 2, so zarr 2.x tools such as diffusion_policy's ``ReplayBuffer``
-open it as well as zarr 3): ``data/<key>`` arrays with every successful episode concatenated along
+open it as well as zarr 3): ``data/<name>`` arrays with every successful episode concatenated along
 time, and ``meta/episode_ends`` (n_episodes,) int64, the exclusive end step of each episode.
 """
 
@@ -39,7 +39,7 @@ def info(args: argparse.Namespace) -> dict[str, Any]:
     successes, failed = store.keys("success"), store.keys("failed")
     presets: collections.Counter[str] = collections.Counter()
     scenarios: collections.Counter[str] = collections.Counter()
-    collections_: collections.Counter[str] = collections.Counter()
+    by_collection: collections.Counter[str] = collections.Counter()
     steps = {"success": 0, "failed": 0}
     for kind, keys in (("success", successes), ("failed", failed)):
         for key in keys:
@@ -47,7 +47,7 @@ def info(args: argparse.Namespace) -> dict[str, Any]:
             steps[kind] += int(attrs["steps"])
             presets[attrs["meta"]["preset"]] += 1
             scenarios[attrs["meta"]["scenario"]] += 1
-            collections_[str(parse_key(key)[0])] += 1
+            by_collection[str(parse_key(key)[0])] += 1
     total = len(successes) + len(failed)
     return {
         "episodes": total,
@@ -61,7 +61,7 @@ def info(args: argparse.Namespace) -> dict[str, Any]:
         "preset": store.created_with.get("preset"),
         "presets": dict(presets),
         "scenarios": dict(scenarios),
-        "collections": dict(collections_),
+        "collections": dict(by_collection),
         "shapes": {name: list(shape) for name, shape in store.shapes.per_step().items()},
         "fingerprint": store.fingerprint(),
         "store": str(store.path),

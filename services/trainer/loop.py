@@ -223,6 +223,7 @@ def _grown_episode_set(
     if world_size > 1:
         import torch.distributed as dist
 
+        # the 16-hex-digit fingerprint less its low 4 bits fits a signed int64; NCCL needs it on the GPU
         mark = torch.tensor([int(episodes.fingerprint, 16) >> 4], dtype=torch.int64, device=device)
         low, high = mark.clone(), mark.clone()
         dist.all_reduce(low, op=dist.ReduceOp.MIN)
@@ -251,6 +252,8 @@ def _prepare(job: TrainJob, config: TrainConfig, rank: int, device: torch.device
         torch.manual_seed(config.seed * 1009 + rank)  # each rank draws its own noise and crops
         return _Trainee(policy, optimizer, scheduler, ema, 0)
     state = load_state(resume / checkpoints.TRAINING_STATE_DIR, job.identity, optimizer)
+    if rank > 0:  # the saved RNG states are rank 0's (only it writes checkpoints): draw apart again
+        torch.manual_seed((config.seed * 1009 + rank) * 1_000_003 + state.step)
     scheduler.load_state_dict(state.scheduler)
     if ema is not None and ema_weights is not None:
         ema.model.load_state_dict(ema_weights)

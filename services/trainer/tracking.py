@@ -182,9 +182,6 @@ class RunLogger:
         self._client.log_artifacts(self.run_id, str(local_dir), artifact_path)
         self.set_tags({LAST_CHECKPOINT_TAG: artifact_path, LAST_STEP_TAG: step})
 
-    def log_artifacts(self, local_dir: Path, artifact_path: str) -> None:
-        self._client.log_artifacts(self.run_id, str(local_dir), artifact_path)
-
     def finish(self, status: str, error: str | None = None) -> None:
         """End the run: ``FINISHED``, or ``FAILED`` with ``error`` as a tag."""
         self.flush()

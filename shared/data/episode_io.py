@@ -62,9 +62,11 @@ class PackedEpisode:
     files: dict[str, bytes]
     """Path relative to the episode group -> contents (``zarr.json``, ``images/head/c/0/0/0/0``, ...)."""
     pack_seconds: float
+    """Seconds spent validating and encoding the episode."""
 
     @property
     def stored_bytes(self) -> int:
+        """Bytes of the encoded files (what the episode takes on disk)."""
         return sum(len(data) for data in self.files.values())
 
 

@@ -27,7 +27,11 @@ _INDEX_CODECS = [{"name": "bytes", "configuration": {"endian": "little"}}, {"nam
 
 
 class FrameShards:
-    """Frames ``(T, H, W, 3)`` uint8 of one image array, read from its shard files."""
+    """Frames ``(T, H, W, 3)`` uint8 of one image array, read from its shard files.
+
+    ``shape`` is the array's (T, H, W, 3); ``shard_steps`` and ``chunk_steps`` the frames per shard
+    file and per chunk; ``fill`` the value of frames of a chunk absent from its shard.
+    """
 
     def __init__(self, directory: Path, shape: tuple[int, ...], shard_steps: int, chunk_steps: int, fill: int):
         self.directory = directory

@@ -245,7 +245,7 @@ class EpisodeStore:
         key = packed.key
         committed = False
         if self.kind_of(key) is None:
-            staging = self.path / STAGING / f"{key}.{socket.gethostname()}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+            staging = self.path / STAGING / _staging_name(key)
             target = self.path / (EPISODES if packed.success else FAILED) / key
             try:
                 write_files(staging, packed.files)
@@ -285,10 +285,8 @@ class EpisodeStore:
         host = socket.gethostname()
         with os.scandir(self.path / STAGING) as entries:
             for entry in entries:
-                parts = entry.name.split(".")
-                if not entry.is_dir() or len(parts) != 4 or parts[1] != host:
-                    continue
-                if not _process_alive(int(parts[2])):
+                owner = _staging_owner(entry.name)
+                if entry.is_dir() and owner is not None and owner[0] == host and not _process_alive(owner[1]):
                     shutil.rmtree(entry.path, ignore_errors=True)
 
 
@@ -341,11 +339,29 @@ def _rename_if_absent(source: Path, target: Path) -> bool:
     return True
 
 
+def _staging_name(key: str) -> str:
+    """``<key>.<host>.<pid>.<random>``: the staging directory of this process for episode ``key``."""
+    return f"{key}.{socket.gethostname()}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+
+
+def _staging_owner(name: str) -> tuple[str, int] | None:
+    """(host, pid) of the writer of staging directory ``name``, or ``None`` if it is not one of ours.
+
+    Split from both ends: keys and the random part have no dots, a host name may have several.
+    """
+    key, _, rest = name.partition(".")
+    parts = rest.rsplit(".", 2)
+    if not key or len(parts) != 3 or not parts[0] or not parts[1].isdigit():
+        return None
+    return parts[0], int(parts[1])
+
+
 def _process_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this machine (one of another user counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
+        pass
     return True

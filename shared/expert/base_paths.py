@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from doorpass.expert.geometry import wrap_angle
+
 
 @dataclass
 class ReferencePath:
@@ -83,7 +85,7 @@ def along_polyline(
 
 def turn_in_place(pose: np.ndarray, yaw_to: float, omega: float, accel: float, dt: float) -> ReferencePath:
     """Turn at ``pose`` (x, y, yaw) to ``yaw_to`` (rad, taken the short way) at most ``omega`` rad/s."""
-    delta = float((yaw_to - pose[2] + np.pi) % (2.0 * np.pi) - np.pi)
+    delta = float(wrap_angle(yaw_to - pose[2]))
     s = _speed_profile(abs(delta), omega, accel, dt)
     yaw = pose[2] + np.sign(delta) * s
     n = len(s)

@@ -71,7 +71,7 @@ class IKConfig:
     damping: float = 1e-3
     """Levenberg-Marquardt damping of the IK least squares."""
     iterations: int = 2
-    """IK solves per control step (each integrates the solution over one control period)."""
+    """IK solves per control step (each integrates its solution over 1/iterations of the period)."""
     max_joint_speed: float = 1.8
     """Arm joint speed limit the expert keeps to, rad/s (below the RM65's 3.1-3.9 rad/s)."""
     max_lift_speed: float = 0.1
@@ -125,7 +125,6 @@ class StageConfig:
     """The drive through first goes this far along the base's heading, then curves onto the
     doorway's line over as much again, m."""
     drive_speed: float = 0.32
-    """Speed of the drive through, m/s."""
     """Speed of the drive through, m/s."""
     exit_base_x: float = 0.85
     """Base x the drive through ends at, m (the base is then wholly past the wall)."""

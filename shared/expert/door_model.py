@@ -23,22 +23,15 @@ class DoorModel:
         self._handle = int(model.joint(names.HANDLE_JOINT).qposadr[0])
         self._leaf = model.body(names.DOOR_BODY).id
         self._lever = model.body(names.HANDLE_BODY).id
-        self._grip = model.site(names.HANDLE_GRIP_SITE).id
-        self._hinge_site = model.site(names.DOOR_HINGE_SITE).id
-        grip_local = model.site_pos[self._grip]
-        self.grip_from_pivot = float(np.linalg.norm(grip_local))
-        """Distance of the handle's own grip point from the lever pivot, m."""
+        grip = model.site(names.HANDLE_GRIP_SITE).id
         self._grip_rotation = np.zeros(9)
-        mujoco.mju_quat2Mat(self._grip_rotation, model.site_quat[self._grip])
+        mujoco.mju_quat2Mat(self._grip_rotation, model.site_quat[grip])
         self._grip_rotation = self._grip_rotation.reshape(3, 3)
         leaf_geom = model.geom(names.DOOR_LEAF_GEOM)
         self.leaf_thickness = float(2.0 * leaf_geom.size[0])
         """Leaf thickness, m."""
         self.leaf_edge_y = float(leaf_geom.pos[1] - leaf_geom.size[1])
         """y of the leaf's free edge in the leaf frame (negative), m."""
-        self._set(0.0, 0.0)
-        self.hinge_position = self._data.site_xpos[self._hinge_site].copy()
-        """(3,) world point on the hinge axis at handle height, m."""
 
     def _set(self, door_angle: float, handle_angle: float) -> None:
         self._data.qpos[self._hinge] = door_angle

@@ -1,4 +1,4 @@
-"""Small geometry helpers shared by the expert's parts (angles, planar poses, quaternions)."""
+"""Small geometry helpers shared by the expert's parts (angles, yaw rotations, rotation vectors)."""
 
 from __future__ import annotations
 

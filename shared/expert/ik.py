@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from doorpass.expert.config import IKConfig
-from doorpass.layout import ARMS
+from doorpass.layout import ARM_JOINTS, ARMS
 from doorpass.sim import names
 
 
@@ -35,15 +35,18 @@ class IKResult:
     """False when the QP failed; the targets are then the previous ones (the arms hold)."""
 
 
+def _colliding_geoms(model: mujoco.MjModel, body_ids: list[int]) -> list[int]:
+    """Ids of the geoms on ``body_ids`` that take part in collisions (contype or conaffinity set)."""
+    return [g for g in range(model.ngeom) if model.geom_bodyid[g] in body_ids and model.geom_contype[g] | model.geom_conaffinity[g]]
+
+
 def _body_geoms(model: mujoco.MjModel, body_names: tuple[str, ...]) -> list[int]:
-    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in body_names]
-    return [g for g in range(model.ngeom) if model.geom_bodyid[g] in ids and model.geom_contype[g] | model.geom_conaffinity[g]]
+    return _colliding_geoms(model, [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in body_names])
 
 
 def _subtree_geoms(model: mujoco.MjModel, root: str) -> list[int]:
     root_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, root)
-    bodies = [b for b in range(model.nbody) if _descends(model, b, root_id)]
-    return [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies and model.geom_contype[g] | model.geom_conaffinity[g]]
+    return _colliding_geoms(model, [b for b in range(model.nbody) if _descends(model, b, root_id)])
 
 
 def _descends(model: mujoco.MjModel, body: int, root: int) -> bool:
@@ -91,7 +94,7 @@ class DualArmIK:
         velocities = {j: config.max_joint_speed for arm in ARMS for j in names.arm_joints(arm)}
         velocities[names.LIFT_JOINT] = config.max_lift_speed
         hands = {arm: (names.gripper_body(arm),) + names.finger_bodies(arm) for arm in ARMS}
-        links = {arm: tuple(f"{arm}_arm_link{i}" for i in range(2, 7)) for arm in ARMS}
+        links = {arm: names.arm_bodies(arm)[1:ARM_JOINTS] for arm in ARMS}  # link2 .. link6
         # the arms keep apart (hands included); their links keep off the wall, frame and leaf
         # (the hands are meant to touch the handle and the leaf)
         obstacles = _subtree_geoms(model, names.WALL_BODY) + _body_geoms(model, (names.DOOR_BODY,))
@@ -110,7 +113,8 @@ class DualArmIK:
         self._q = None
         # frozen joints slightly past their range (a door leaning on its stop) would make the
         # configuration limit infeasible: the IK sees them clipped into range
-        limited = [j for j in range(model.njnt) if model.jnt_limited[j] and model.jnt_type[j] in (2, 3)]
+        one_dof = (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE))
+        limited = [j for j in range(model.njnt) if model.jnt_limited[j] and model.jnt_type[j] in one_dof]
         self._limited_qpos = np.array([model.jnt_qposadr[j] for j in limited], dtype=int)
         self._limited_low = np.array([model.jnt_range[j, 0] for j in limited])
         self._limited_high = np.array([model.jnt_range[j, 1] for j in limited])

@@ -7,7 +7,7 @@ expert for many episodes (``doorpass expert``), since compiling the model each t
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -21,6 +21,9 @@ from doorpass.sim import names
 from doorpass.sim.config import SimConfig
 from doorpass.sim.scene import draw_scene
 from doorpass.sim.world import DoorWorld, SimulationUnstable
+
+if TYPE_CHECKING:
+    from doorpass.sim.video import EpisodeVideo
 
 JOINT_LIMIT_MARGIN = 0.02
 """An arm joint within this of its range end (rad) counts as a joint-limit event for that step."""
@@ -45,10 +48,9 @@ class EpisodeRunner:
         collection_seed: int,
         index: int,
         render: bool = True,
-        video: Any = None,
+        video: EpisodeVideo | None = None,
     ) -> Episode:
-        """Episode ``index`` of collection ``collection_seed``; ``video`` (an ``EpisodeVideo``) gets
-        every frame. ``render=False`` skips the cameras: images are then (T, 0, 0, 3), fit for the
+        """Episode ``index`` of collection ``collection_seed``; ``video`` gets every frame. ``render=False`` skips the cameras: images are then (T, 0, 0, 3), fit for the
         expert's own statistics (``doorpass expert``) but not for a store."""
         world, expert = self.world, self.expert
         seed = scene_seed(collection_seed, index)

@@ -136,9 +136,6 @@ class TaskSpaceScheduler:
         d, a = track.distance()
         return d <= position_tol and a <= angle_tol and float(np.linalg.norm(track.velocity)) < 0.02
 
-    def lift_arrived(self, tol: float = 0.003) -> bool:
-        return abs(self.lift.goal - self.lift.value) <= tol
-
     def grippers_arrived(self) -> bool:
         return all(abs(t.goal - t.value) < 1e-6 for t in self.grippers.values())
 
@@ -157,9 +154,9 @@ class TaskSpaceScheduler:
         v_max = c.max_speed * track.speed_scale
         offset = track.goal_position - track.position
         distance = float(np.linalg.norm(offset))
-        # velocity that would stop exactly at the keyframe, then at most max_accel away from now
-        # discrete-time braking speed: stepping at it, then slower by max_accel * dt each step,
-        # covers exactly ``distance``
+        # the fastest speed that can still stop on the keyframe in whole steps (stepping at it, then
+        # slower by max_accel * dt each step, covers exactly ``distance``); the velocity then turns
+        # toward it by at most max_accel * dt
         brake = 0.5 * c.max_accel * dt
         desired_speed = min(v_max, np.sqrt(2.0 * c.max_accel * distance + brake * brake) - brake)
         desired = offset / distance * desired_speed if distance > 1e-9 else np.zeros(3)

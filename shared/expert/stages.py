@@ -44,8 +44,9 @@ from doorpass.expert.door_model import DoorModel
 from doorpass.expert.geometry import wrap_angle, yaw_rotation
 from doorpass.expert.ik import DualArmIK
 from doorpass.expert.scheduler import TaskSpaceScheduler
-from doorpass.layout import ACTION_NAMES, ARMS, PRIVILEGED_NAMES, STATE_NAMES, index
+from doorpass.layout import ACTION_NAMES, ARM_JOINTS, ARMS, PRIVILEGED_NAMES, STATE_NAMES, index
 from doorpass.sim import names
+from doorpass.sim.world import HOME_ARM_POSE
 
 STAGES: tuple[str, ...] = (
     "approach",
@@ -70,6 +71,12 @@ LEVER_FREE_AXIS = np.array([1.0, 0.2, 1.0])
 (pads clamp the lever from above and below whatever the hand's heading)."""
 PUSH_FREE_AXIS = np.array([1.0, 1.0, 0.0])
 """... while pushing the leaf: free about the approach axis z."""
+EDGE_PINCH_AXES = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+"""TCP axes (columns x, y, z) in the leaf frame pinching the free edge: approach along the leaf
+toward the hinge, pads closing across the leaf's thickness."""
+BRACE_AXES = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+"""TCP axes in the leaf frame bracing the back face: approach straight down, closing axis along
+the leaf's normal."""
 
 
 class ExpertFailure(Exception):
@@ -90,7 +97,9 @@ class Observation:
     base_speed: float
     """|forward speed|, m/s."""
     door_angle: float
+    """Hinge angle, rad, 0 = shut."""
     handle_angle: float
+    """Lever angle, rad, 0 = rest, negative = pressed."""
     latched: bool
     qpos: np.ndarray
     """(nq,) full simulator configuration (for the IK)."""
@@ -121,8 +130,6 @@ class DoorExpert:
     # ------------------------------------------------------------------ episode
     def reset(self) -> None:
         """Start an episode from the world's current (just reset) state."""
-        from doorpass.sim.world import HOME_ARM_POSE
-
         obs = self.observe()
         self.home_posture = {arm: np.array(HOME_ARM_POSE[arm], float) for arm in ARMS}
         self.ik.reset(obs.qpos)
@@ -197,7 +204,7 @@ class DoorExpert:
     def _enter(self, stage: str, obs: Observation) -> None:
         self.stage = stage
         self.stage_steps = 0
-        self.phase = 0
+        self.phase = 0  # a stage's steps are numbered 0, 1, 2, ... in the order they happen
         self.timeline.append((stage, self.step_count))
         enter = getattr(self, f"_enter_{stage}", None)
         if enter is not None:
@@ -223,13 +230,13 @@ class DoorExpert:
         # seconds each part of this control step's planning took (bench/bench_expert.py)
         self.timing = {"scheduler": scheduled - started, "ik": solved - scheduled, "mpc": time.perf_counter() - solved}
         action = np.zeros(len(ACTION_NAMES))
-        action[0], action[1] = base.v, base.omega
-        if self.done or self.failure is not None:
-            action[0] = action[1] = 0.0
+        if not self.done and self.failure is None:
+            action[index(ACTION_NAMES, "base_v")] = base.v
+            action[index(ACTION_NAMES, "base_omega")] = base.omega
         action[index(ACTION_NAMES, "lift")] = result.lift
         for arm in ARMS:
             start = index(ACTION_NAMES, f"{arm}_arm_j1")
-            action[start : start + 6] = result.arms[arm]
+            action[start : start + ARM_JOINTS] = result.arms[arm]
             action[index(ACTION_NAMES, f"{arm}_gripper")] = self.scheduler.grippers[arm].value
         return action
 
@@ -248,7 +255,7 @@ class DoorExpert:
         """Back to task space from where the joint move left the hand."""
         self.joint_space.discard(arm)
 
-    def _stow(self, arm: str, obs: Observation) -> None:
+    def _stow(self, arm: str) -> None:
         """Fold ``arm`` back to its home pose."""
         self.weights[arm] = np.ones(3)
         self._joint_move(arm, self.home_posture[arm])
@@ -295,7 +302,7 @@ class DoorExpert:
             and obs.base_speed < 0.03
         )
 
-    def _start_recovery(self, obs: Observation, cause: str) -> str:
+    def _start_recovery(self, cause: str) -> str:
         self.recoveries += 1
         self.recovery_causes.append(f"{self.stage}: {cause}")
         if self.recoveries > self.config.stages.max_recoveries:
@@ -350,23 +357,24 @@ class DoorExpert:
         if self.stage_steps * self.dt < self.config.stages.grip_settle:
             return None
         if obs.grippers["right"] > 0.97:  # closed on nothing
-            return self._start_recovery(obs, "missed the lever")
+            return self._start_recovery("missed the lever")
         return "turn_handle"
 
     def _enter_turn_handle(self, obs: Observation) -> None:
         self._keyframe("right", self._lever("right", 0.0, self.config.stages.handle_press), obs, speed=0.3)
 
     def _turn_handle(self, obs: Observation) -> str | None:
-        if self._slipped("right", obs, obs.door_angle):
-            return self._start_recovery(obs, "grasp slipped while turning the handle")
+        if self._slipped("right", obs):
+            return self._start_recovery("grasp slipped while turning the handle")
         if not obs.latched and obs.handle_angle < -0.5:
             return "pull_open"
         if self.scheduler.arrived("right") and self.stage_steps * self.dt > 4.0:
-            return self._start_recovery(obs, "handle did not turn")
+            return self._start_recovery("handle did not turn")
         return None
 
-    def _slipped(self, arm: str, obs: Observation, door_angle: float) -> bool:
-        keypoint, _ = self._lever(arm, door_angle, obs.handle_angle)
+    def _slipped(self, arm: str, obs: Observation) -> bool:
+        """The TCP is off its lever keypoint (at the measured door and handle angles)."""
+        keypoint, _ = self._lever(arm, obs.door_angle, obs.handle_angle)
         return float(np.linalg.norm(obs.tcp[arm] - keypoint)) > self.config.stages.slip_distance
 
     def _enter_pull_open(self, obs: Observation) -> None:
@@ -390,14 +398,14 @@ class DoorExpert:
 
     def _pull_open(self, obs: Observation) -> str | None:
         s = self.config.stages
-        if self._slipped("right", obs, obs.door_angle):
-            return self._start_recovery(obs, "grasp slipped while pulling")
+        if self._slipped("right", obs):
+            return self._start_recovery("grasp slipped while pulling")
         if obs.latched:
-            return self._start_recovery(obs, "door shut again while pulling")
+            return self._start_recovery("door shut again while pulling")
         if obs.door_angle > self.pull_best + 0.01:
             self.pull_best, self.pull_best_step = obs.door_angle, self.stage_steps
         elif (self.stage_steps - self.pull_best_step) * self.dt > s.stall_time:
-            return self._start_recovery(obs, "door stopped following the pull")
+            return self._start_recovery("door stopped following the pull")
         backed = float(np.linalg.norm(obs.base_pose[:2] - self.pull_start[:2]))
         matching = float(np.interp(backed, self.pull_backing, self.pull_angles))
         commanded = min(matching + 0.5 * s.pull_lead, obs.door_angle + s.pull_lead, s.pull_angle)
@@ -414,33 +422,33 @@ class DoorExpert:
         s = self.config.stages
         angle = self.hold_angle
         if obs.door_angle < angle - s.door_lost_margin:
-            return self._start_recovery(obs, "door pushed shut during the hand-over")
+            return self._start_recovery("door pushed shut during the hand-over")
         self._keyframe("right", self._lever("right", angle, s.handle_press), obs, speed=0.6)
         if self.phase == 0:  # right holds the door; left folds in, unfolds toward the lever
             self._joint_move("left", self.home_posture["left"])
-            self.phase = -3
-        elif self.phase == -3 and self._joint_move_done("left", tol=0.05):
+            self.phase = 1
+        elif self.phase == 1 and self._joint_move_done("left", tol=0.05):
             self._joint_move("left", s.left_ready)
-            self.phase = -1
-        elif self.phase == -1 and self._joint_move_done("left"):
+            self.phase = 2
+        elif self.phase == 2 and self._joint_move_done("left"):
             self._task_space("left")
-            self.phase = -2
-        elif self.phase == -2:
+            self.phase = 3
+        elif self.phase == 3:
             self._keyframe("left", self._lever("left", obs.door_angle, obs.handle_angle, s.pregrasp_standoff), obs)
             if self.scheduler.arrived("left"):
-                self.phase = 1
-        elif self.phase == 1:
+                self.phase = 4
+        elif self.phase == 4:
             self._keyframe("left", self._lever("left", obs.door_angle, obs.handle_angle), obs, speed=0.4)
             if self._reached("left", obs, tol=0.012):
                 self.scheduler.set_gripper("left", CLOSED)
-                self.phase, self.phase_start = 2, self.stage_steps
-        elif self.phase == 2:
+                self.phase, self.phase_start = 5, self.stage_steps
+        elif self.phase == 5:
             if (self.stage_steps - self.phase_start) * self.dt > s.grip_settle:
                 if obs.grippers["left"] > 0.97:
-                    return self._start_recovery(obs, "left hand missed the lever")
+                    return self._start_recovery("left hand missed the lever")
                 self.scheduler.set_gripper("right", OPEN)
-                self.phase, self.phase_start = 3, self.stage_steps
-        elif self.phase == 3:
+                self.phase, self.phase_start = 6, self.stage_steps
+        elif self.phase == 6:
             if self.scheduler.grippers_arrived() and (self.stage_steps - self.phase_start) * self.dt > s.release_settle:
                 return "push_open"
         return None
@@ -453,8 +461,7 @@ class DoorExpert:
         s = self.config.stages
         local = np.array([-0.5 * self.door.leaf_thickness, self.door.leaf_edge_y + s.pinch_depth - outside, s.pinch_height])
         position, leaf = self.door.leaf_point(local, door_angle)
-        rotation = leaf @ np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
-        return position, rotation
+        return position, leaf @ EDGE_PINCH_AXES
 
     def _enter_push_open(self, obs: Observation) -> None:
         self.weights["right"] = LEVER_FREE_AXIS  # loose about the closing axis (the leaf normal)
@@ -470,29 +477,29 @@ class DoorExpert:
             position, rotation = self._edge_keypoint(obs.door_angle, s.edge_clearance)
             self._keyframe("right", (position - s.edge_clearance * rotation[:, 1], rotation), obs)
             if self.scheduler.arrived("right"):
-                self.phase = 11
-        elif self.phase == 11:  # in line with the leaf, off its edge
+                self.phase = 2
+        elif self.phase == 2:  # in line with the leaf, off its edge
             self._keyframe("right", self._edge_keypoint(obs.door_angle, s.edge_clearance), obs)
             if self.scheduler.arrived("right"):
-                self.phase = 2
-        elif self.phase == 2:  # slide the pads over the edge and pinch
+                self.phase = 3
+        elif self.phase == 3:  # slide the pads over the edge and pinch
             self._keyframe("right", self._edge_keypoint(obs.door_angle, 0.0), obs, speed=0.4)
             if self._reached("right", obs, tol=0.025):  # the open pads leave 2 cm either side
                 self.scheduler.set_gripper("right", CLOSED)
-                self.phase, self.phase_start = 3, self.stage_steps
-        elif self.phase == 3:
-            if (self.stage_steps - self.phase_start) * self.dt > s.grip_settle:
-                self.scheduler.set_gripper("left", OPEN)
                 self.phase, self.phase_start = 4, self.stage_steps
         elif self.phase == 4:
+            if (self.stage_steps - self.phase_start) * self.dt > s.grip_settle:
+                self.scheduler.set_gripper("left", OPEN)
+                self.phase, self.phase_start = 5, self.stage_steps
+        elif self.phase == 5:
             if (self.stage_steps - self.phase_start) * self.dt > s.release_settle:
                 self._keyframe("left", self._lever("left", obs.door_angle, obs.handle_angle, 0.12), obs)
-                self.phase = 5
-        elif self.phase == 5:
+                self.phase = 6
+        elif self.phase == 6:
             if self.scheduler.arrived("left"):
                 self._joint_move("left", s.left_guard)
-                self.phase = 6
-        elif self.phase == 6:  # swing the door wide by its edge while the base turns to follow it
+                self.phase = 7
+        elif self.phase == 7:  # swing the door wide by its edge while the base turns to follow it
             commanded = min(obs.door_angle + s.pull_lead, s.wide_angle)
             self._keyframe("right", self._edge_keypoint(commanded, 0.0), obs, speed=0.5)
             if self.mpc.path is None or self.mpc.remaining_steps() == 0:
@@ -505,7 +512,7 @@ class DoorExpert:
             if obs.door_angle >= s.wide_angle - 0.05 or out_of_reach:
                 return "hold_door"
         if obs.door_angle < self.hold_angle - s.door_lost_margin:
-            return self._start_recovery(obs, "door pushed shut while swinging it open")
+            return self._start_recovery("door pushed shut while swinging it open")
         return None
 
     def _brace_keypoint(self, door_angle: float, behind: float):
@@ -514,20 +521,24 @@ class DoorExpert:
         s = self.config.stages
         local = np.array([FINGER_OUTER + behind, self.door.leaf_edge_y + s.brace_from_edge, s.brace_height])
         position, leaf = self.door.leaf_point(local, door_angle)
-        # approach straight down, closing axis along the leaf's normal
-        rotation = leaf @ np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-        return position, rotation
+        return position, leaf @ BRACE_AXES
+
+    def _anchor_along_leaf(self, obs: Observation) -> tuple[float, np.ndarray]:
+        """Leaf-frame y (m, negative toward the free edge) of the base-frame ``brace_anchor``, and the
+        leaf's rotation (3, 3)."""
+        anchor_xy = self.config.stages.brace_anchor
+        anchor = yaw_rotation(obs.base_pose[2]) @ np.array([*anchor_xy, 0.0]) + np.r_[obs.base_pose[:2], 0.0]
+        origin, leaf = self.door.leaf_point(np.zeros(3), obs.door_angle)
+        return float((leaf.T @ (anchor - origin))[1]), leaf
 
     def _sliding_brace(self, obs: Observation):
         """The brace slid along the back face to the point beside the robot's left hand anchor."""
         s = self.config.stages
-        anchor = yaw_rotation(obs.base_pose[2]) @ np.array([*s.brace_anchor, 0.0]) + np.r_[obs.base_pose[:2], 0.0]
-        origin, leaf = self.door.leaf_point(np.zeros(3), obs.door_angle)
-        along = float((leaf.T @ (anchor - origin))[1])
-        along = float(np.clip(along, self.door.leaf_edge_y + 0.06, -self.config.stages.brace_release_from_hinge))
+        along, leaf = self._anchor_along_leaf(obs)
+        along = float(np.clip(along, self.door.leaf_edge_y + 0.06, -s.brace_release_from_hinge))
         local = np.array([FINGER_OUTER - s.brace_press, along, s.brace_height])
         position, _ = self.door.leaf_point(local, obs.door_angle)
-        return position, leaf @ np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+        return position, leaf @ BRACE_AXES
 
     def _enter_hold_door(self, obs: Observation) -> None:
         self._task_space("left")
@@ -552,10 +563,10 @@ class DoorExpert:
             self._keyframe("right", (position - 0.06 * rotation[:, 2], rotation), obs)
             self.phase = 3
         elif self.phase == 3 and self.scheduler.arrived("right"):
-            self._stow("right", obs)
+            self._stow("right")
             return "drive_through"
         if obs.door_angle < s.min_wide_angle - s.door_lost_margin:
-            return self._start_recovery(obs, "door pushed shut while bracing it")
+            return self._start_recovery("door pushed shut while bracing it")
         return None
 
     def _enter_drive_through(self, obs: Observation) -> None:
@@ -581,18 +592,16 @@ class DoorExpert:
                 self._keyframe("left", (position + inward, rotation), obs, frame="base")
                 self.phase = 1
         if self.world.base_through_doorway():
-            self._stow("left", obs)
+            self._stow("left")
             return "clear"
         in_front = obs.base_pose[0] < s.committed_x  # past it, a closing door only meets its back
         if in_front and (obs.latched or obs.door_angle < s.shut_while_driving):
-            return self._start_recovery(obs, "door closed in front of the robot")
+            return self._start_recovery("door closed in front of the robot")
         return None
 
     def _brace_at_hinge(self, obs: Observation) -> bool:
-        s = self.config.stages
-        anchor = yaw_rotation(obs.base_pose[2]) @ np.array([*s.brace_anchor, 0.0]) + np.r_[obs.base_pose[:2], 0.0]
-        origin, leaf = self.door.leaf_point(np.zeros(3), obs.door_angle)
-        return float((leaf.T @ (anchor - origin))[1]) > -s.brace_release_from_hinge
+        along, _ = self._anchor_along_leaf(obs)
+        return along > -self.config.stages.brace_release_from_hinge
 
     def _clear(self, obs: Observation) -> str | None:
         if self._base_arrived(obs, tol=0.08) and self.scheduler.arrived("left"):
@@ -613,7 +622,7 @@ class DoorExpert:
             self.phase = 1
         elif self.phase == 1 and self.stage_steps * self.dt > 1.0:
             # the left arm folds; the right goes straight back to its reaching posture
-            self._stow("left", obs)
+            self._stow("left")
             self.weights["right"] = np.ones(3)
             self._joint_move("right", self.config.stages.right_ready)
             self.mpc.stop()

@@ -205,10 +205,9 @@ def check_compatible(info: CheckpointInfo, expect: PolicyConfig) -> None:
         raise CheckpointMismatchError(f"{where} was trained with {key} = {theirs!r}; the config asks for {ours!r}")
 
 
-def save_optimizer(
-    path: str | os.PathLike[str], optimizer: torch.optim.Optimizer, extra: Mapping[str, Any] | None = None
-) -> None:
-    """An optimizer's state as safetensors (tensors) plus JSON (param groups, scalars, ``extra``)."""
+def save_optimizer(path: str | os.PathLike[str], optimizer: torch.optim.Optimizer) -> None:
+    """An optimizer's state as safetensors (per-parameter tensors: AdamW's moments) plus JSON
+    (param groups, per-parameter scalars)."""
     state = optimizer.state_dict()
     tensors: dict[str, Tensor] = {}
     scalars: dict[str, dict[str, Any]] = {}
@@ -218,11 +217,11 @@ def save_optimizer(
                 tensors[f"{index}/{name}"] = value
             else:
                 scalars.setdefault(str(index), {})[name] = value
-    save_tensors(path, tensors, {"param_groups": state["param_groups"], "scalars": scalars, "extra": dict(extra or {})})
+    save_tensors(path, tensors, {"param_groups": state["param_groups"], "scalars": scalars})
 
 
-def load_optimizer(path: str | os.PathLike[str], optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-    """Restore what :func:`save_optimizer` wrote into ``optimizer``; returns its ``extra``."""
+def load_optimizer(path: str | os.PathLike[str], optimizer: torch.optim.Optimizer) -> None:
+    """Restore what :func:`save_optimizer` wrote into ``optimizer``."""
     tensors, metadata = load_tensors(path)
     state: dict[int, dict[str, Any]] = {}
     for key, value in tensors.items():
@@ -234,7 +233,6 @@ def load_optimizer(path: str | os.PathLike[str], optimizer: torch.optim.Optimize
         optimizer.load_state_dict({"state": state, "param_groups": metadata["param_groups"]})
     except (KeyError, ValueError) as error:
         raise CheckpointMismatchError(f"optimizer state {path} does not fit this optimizer ({error})") from None
-    return dict(metadata.get("extra", {}))
 
 
 def _first_difference(theirs: Any, ours: Any, key: str = "") -> tuple[str, Any, Any] | None:

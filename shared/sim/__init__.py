@@ -2,7 +2,8 @@
 
 ``DoorWorld`` is the simulator (``reset(scene)``, ``apply_action``, ``step``, ``state``,
 ``privileged``, ``render``); ``draw_scene`` draws a randomized :class:`Scene` from a seed;
-``DoorPassEnv`` is the Gymnasium environment around both; ``EpisodeVideo`` writes videos.
+``doorpass.sim.env.DoorPassEnv`` is the Gymnasium environment around both and
+``doorpass.sim.video.EpisodeVideo`` writes videos.
 Model names are in :mod:`doorpass.sim.names`. Rendering defaults to EGL (headless): set
 ``MUJOCO_GL`` before importing this package to choose otherwise.
 """

@@ -4,7 +4,7 @@ World frame: the wall's robot-side face is the plane x = 0, the robot starts at 
 on the far side (x > WALL_THICKNESS). The leaf hangs on the robot-side face, overlapping the opening
 like a door on its stop, and swings toward the robot (a pull door) about a vertical hinge on the
 robot's left (y > 0) when it faces the door. Jambs and head sit inside the wall's thickness, out of
-the leaf's swept volume.
+the leaf's swept volume. The module's lengths are in m, its masses in kg.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from doorpass.sim import names
+from doorpass.sim.mjcf_text import numbers
 from doorpass.sim.scene import NOMINAL_COLORS
 
 if TYPE_CHECKING:
@@ -43,10 +44,6 @@ GRIP_FROM_PIVOT = 0.085
 HANDLE_MASS = 0.2
 
 
-def _f(values) -> str:
-    return " ".join(f"{v:.6g}" for v in values)
-
-
 def wall_xml() -> str:
     """Static wall with a doorway, frame jambs and head, all inside the wall's thickness."""
     t, h = WALL_THICKNESS, WALL_HEIGHT
@@ -56,17 +53,17 @@ def wall_xml() -> str:
     jamb_y = OPENING_HALF_WIDTH + JAMB_WIDTH / 2
     return (
         f'<body name="{names.WALL_BODY}">'
-        f'<geom name="wall_left" class="wall" type="box" size="{_f((t / 2, side_len / 2, h / 2))}" pos="{_f((t / 2, side_y, h / 2))}"/>'
-        f'<geom name="wall_right" class="wall" type="box" size="{_f((t / 2, side_len / 2, h / 2))}" pos="{_f((t / 2, -side_y, h / 2))}"/>'
-        f'<geom name="wall_top" class="wall" type="box" size="{_f((t / 2, OPENING_HALF_WIDTH + JAMB_WIDTH, head_h / 2))}" '
-        f'pos="{_f((t / 2, 0, OPENING_HEIGHT + JAMB_WIDTH + head_h / 2))}"/>'
-        f'<geom name="frame_left" class="frame" type="box" size="{_f((t / 2 + 0.002, JAMB_WIDTH / 2, OPENING_HEIGHT / 2))}" pos="{_f((t / 2, jamb_y, OPENING_HEIGHT / 2))}"/>'
-        f'<geom name="frame_right" class="frame" type="box" size="{_f((t / 2 + 0.002, JAMB_WIDTH / 2, OPENING_HEIGHT / 2))}" pos="{_f((t / 2, -jamb_y, OPENING_HEIGHT / 2))}"/>'
-        f'<geom name="frame_head" class="frame" type="box" size="{_f((t / 2 + 0.002, OPENING_HALF_WIDTH + JAMB_WIDTH, JAMB_WIDTH / 2))}" '
-        f'pos="{_f((t / 2, 0, OPENING_HEIGHT + JAMB_WIDTH / 2))}"/>'
-        f'<site name="{names.DOORWAY_SITE}" type="box" pos="{_f((t / 2, 0, OPENING_HEIGHT / 2))}" '
-        f'size="{_f((t / 2, OPENING_HALF_WIDTH, OPENING_HEIGHT / 2))}" rgba="0 1 0 0" group="4"/>'
-        f'<site name="{names.DOOR_HINGE_SITE}" pos="{_f((-LEAF_GAP, HINGE_Y, HANDLE_HEIGHT))}" '
+        f'<geom name="wall_left" class="wall" type="box" size="{numbers((t / 2, side_len / 2, h / 2))}" pos="{numbers((t / 2, side_y, h / 2))}"/>'
+        f'<geom name="wall_right" class="wall" type="box" size="{numbers((t / 2, side_len / 2, h / 2))}" pos="{numbers((t / 2, -side_y, h / 2))}"/>'
+        f'<geom name="wall_top" class="wall" type="box" size="{numbers((t / 2, OPENING_HALF_WIDTH + JAMB_WIDTH, head_h / 2))}" '
+        f'pos="{numbers((t / 2, 0, OPENING_HEIGHT + JAMB_WIDTH + head_h / 2))}"/>'
+        f'<geom name="frame_left" class="frame" type="box" size="{numbers((t / 2 + 0.002, JAMB_WIDTH / 2, OPENING_HEIGHT / 2))}" pos="{numbers((t / 2, jamb_y, OPENING_HEIGHT / 2))}"/>'
+        f'<geom name="frame_right" class="frame" type="box" size="{numbers((t / 2 + 0.002, JAMB_WIDTH / 2, OPENING_HEIGHT / 2))}" pos="{numbers((t / 2, -jamb_y, OPENING_HEIGHT / 2))}"/>'
+        f'<geom name="frame_head" class="frame" type="box" size="{numbers((t / 2 + 0.002, OPENING_HALF_WIDTH + JAMB_WIDTH, JAMB_WIDTH / 2))}" '
+        f'pos="{numbers((t / 2, 0, OPENING_HEIGHT + JAMB_WIDTH / 2))}"/>'
+        f'<site name="{names.DOORWAY_SITE}" type="box" pos="{numbers((t / 2, 0, OPENING_HEIGHT / 2))}" '
+        f'size="{numbers((t / 2, OPENING_HALF_WIDTH, OPENING_HEIGHT / 2))}" rgba="0 1 0 0" group="4"/>'
+        f'<site name="{names.DOOR_HINGE_SITE}" pos="{numbers((-LEAF_GAP, HINGE_Y, HANDLE_HEIGHT))}" '
         f'zaxis="0 0 -1" size="0.01" group="4"/>'
         "</body>"
     )
@@ -85,19 +82,19 @@ def door_xml(door: DoorConfig) -> str:
     inertia_y = door.mass * ((2 * half_h) ** 2 + width**2) / 12
     edge = (face_x, -HINGE_Y - LEAF_HALF_WIDTH, HANDLE_HEIGHT)
     return (
-        f'<body name="{names.DOOR_BODY}" pos="{_f((-LEAF_GAP, HINGE_Y, 0))}">'
-        f'<inertial pos="{_f(leaf_centre)}" mass="{door.mass}" diaginertia="{_f((inertia_x, inertia_y, inertia_z))}"/>'
+        f'<body name="{names.DOOR_BODY}" pos="{numbers((-LEAF_GAP, HINGE_Y, 0))}">'
+        f'<inertial pos="{numbers(leaf_centre)}" mass="{door.mass}" diaginertia="{numbers((inertia_x, inertia_y, inertia_z))}"/>'
         f'<joint name="{names.DOOR_HINGE_JOINT}" type="hinge" axis="0 0 -1" range="0 {door.hinge_range}" '
         f'stiffness="{door.hinge_stiffness}" springref="{door.hinge_springref}" damping="{door.hinge_damping}" '
         f'frictionloss="{door.hinge_frictionloss}" armature="0.05"/>'
-        f'<geom name="{names.DOOR_LEAF_GEOM}" class="door" type="box" size="{_f((LEAF_THICKNESS / 2, LEAF_HALF_WIDTH, half_h))}" pos="{_f(leaf_centre)}"/>'
-        f'<geom name="door_kickplate" class="door_trim" type="box" size="{_f((0.002, LEAF_HALF_WIDTH - 0.03, 0.12))}" pos="{_f((face_x - 0.002, -HINGE_Y, 0.16))}"/>'
-        f'<geom name="door_rose" class="handle" type="cylinder" size="0.028 0.008" pos="{_f((face_x - 0.008, pivot[1], pivot[2]))}" euler="0 1.570796 0"/>'
-        f'<geom name="door_spindle" class="handle" type="capsule" fromto="{_f((face_x - 0.01, pivot[1], pivot[2], pivot[0], pivot[1], pivot[2]))}" size="0.009"/>'
-        f'<site name="{names.DOOR_EDGE_SITE}" pos="{_f(edge)}" size="0.01" group="4"/>'
-        f'<body name="{names.HANDLE_BODY}" pos="{_f(pivot)}">'
-        f'<inertial pos="0 {LEVER_LENGTH / 2} 0" mass="{HANDLE_MASS}" diaginertia="{_f((HANDLE_MASS * LEVER_LENGTH**2 / 3, 1e-4, HANDLE_MASS * LEVER_LENGTH**2 / 3))}"/>'
-        f'<joint name="{names.HANDLE_JOINT}" type="hinge" axis="1 0 0" range="{_f(door.handle_range)}" '
+        f'<geom name="{names.DOOR_LEAF_GEOM}" class="door" type="box" size="{numbers((LEAF_THICKNESS / 2, LEAF_HALF_WIDTH, half_h))}" pos="{numbers(leaf_centre)}"/>'
+        f'<geom name="door_kickplate" class="door_trim" type="box" size="{numbers((0.002, LEAF_HALF_WIDTH - 0.03, 0.12))}" pos="{numbers((face_x - 0.002, -HINGE_Y, 0.16))}"/>'
+        f'<geom name="door_rose" class="handle" type="cylinder" size="0.028 0.008" pos="{numbers((face_x - 0.008, pivot[1], pivot[2]))}" euler="0 1.570796 0"/>'
+        f'<geom name="door_spindle" class="handle" type="capsule" fromto="{numbers((face_x - 0.01, pivot[1], pivot[2], pivot[0], pivot[1], pivot[2]))}" size="0.009"/>'
+        f'<site name="{names.DOOR_EDGE_SITE}" pos="{numbers(edge)}" size="0.01" group="4"/>'
+        f'<body name="{names.HANDLE_BODY}" pos="{numbers(pivot)}">'
+        f'<inertial pos="0 {LEVER_LENGTH / 2} 0" mass="{HANDLE_MASS}" diaginertia="{numbers((HANDLE_MASS * LEVER_LENGTH**2 / 3, 1e-4, HANDLE_MASS * LEVER_LENGTH**2 / 3))}"/>'
+        f'<joint name="{names.HANDLE_JOINT}" type="hinge" axis="1 0 0" range="{numbers(door.handle_range)}" '
         f'stiffness="{door.handle_stiffness}" springref="{door.handle_springref}" damping="{door.handle_damping}"/>'
         f'<geom name="{names.HANDLE_GEOM}" class="handle" type="capsule" fromto="0 0 0 0 {LEVER_LENGTH} 0" size="{LEVER_RADIUS}"/>'
         f'<geom name="door_handle_hub" class="handle" type="sphere" size="0.016"/>'
@@ -117,7 +114,7 @@ def latch_xml() -> str:
 
 def door_defaults_xml() -> str:
     """Default classes ``wall``, ``frame``, ``door``, ``door_trim``, ``handle`` (nominal colours)."""
-    rgba = {key: _f((*rgb, 1.0)) for key, rgb in NOMINAL_COLORS.items()}
+    rgba = {key: numbers((*rgb, 1.0)) for key, rgb in NOMINAL_COLORS.items()}
     return (
         f'<default class="wall"><geom rgba="{rgba["wall"]}" contype="1" conaffinity="1"/></default>'
         f'<default class="frame"><geom rgba="{rgba["frame"]}" contype="1" conaffinity="1"/></default>'

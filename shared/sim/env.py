@@ -27,7 +27,7 @@ class DoorPassEnv(gym.Env):
         preset: sim preset under ``configs/sim`` (``paper``, ``wide``, ``none``).
         scenario: ``nominal``, ``disturbance`` or ``unseen_colors``.
         overrides: ``key.sub=value`` overrides of the preset.
-        config: a ready :class:`SimConfig` (then ``preset`` only names it in ``info``).
+        config: a ready :class:`SimConfig` (then ``preset`` is only its label, ``env.preset``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 from doorpass.sim import names
+from doorpass.sim.mjcf_text import numbers
 
 
 @dataclass(frozen=True)
@@ -100,17 +101,13 @@ BASE_TORQUE = 400.0
 """Turning servo torque limit, N·m."""
 
 
-def _f(values) -> str:
-    return " ".join(f"{v:.6g}" for v in values)
-
-
 def _arm_xml(arm: str) -> str:
     side = 1.0 if arm == "left" else -1.0
     joints = names.arm_joints(arm)
     bodies = names.arm_bodies(arm)
     yaw = side * ARM_MOUNT_YAW
     mount = (
-        f'<body name="{names.arm_base_body(arm)}" pos="{_f((ARM_MOUNT_X, side * ARM_MOUNT_Y, ARM_MOUNT_Z))}" '
+        f'<body name="{names.arm_base_body(arm)}" pos="{numbers((ARM_MOUNT_X, side * ARM_MOUNT_Y, ARM_MOUNT_Z))}" '
         f'euler="0 {HALF_PI:.6f} {yaw:.6f}">'
         f'<geom name="{names.arm_base_body(arm)}" class="arm" type="cylinder" size="0.05 0.03" pos="0 0 0.03"/>'
         f'<geom name="{names.arm_base_body(arm)}_column" class="arm" type="capsule" fromto="0 0 0.06 0 0 0.19" size="0.045"/>'
@@ -119,14 +116,14 @@ def _arm_xml(arm: str) -> str:
     for i, (spec, joint, body, radius) in enumerate(zip(RM65_JOINTS, joints, bodies, ARM_LINK_RADII)):
         child = RM65_JOINTS[i + 1].xyz if i + 1 < len(RM65_JOINTS) else (0.0, 0.0, 0.0)
         xml.append(
-            f'<body name="{body}" pos="{_f(spec.xyz)}" euler="{_f(spec.rpy)}" gravcomp="1">'
-            f'<inertial pos="{_f(tuple(c / 2 for c in child))}" mass="{spec.mass}" '
-            f'diaginertia="{_f((spec.mass * 0.002,) * 3)}"/>'
+            f'<body name="{body}" pos="{numbers(spec.xyz)}" euler="{numbers(spec.rpy)}" gravcomp="1">'
+            f'<inertial pos="{numbers(tuple(c / 2 for c in child))}" mass="{spec.mass}" '
+            f'diaginertia="{numbers((spec.mass * 0.002,) * 3)}"/>'
             f'<joint name="{joint}" range="{-spec.limit} {spec.limit}" damping="{JOINT_FRICTION_DAMPING}" '
             f'armature="{spec.armature}" actuatorgravcomp="true"/>'
         )
         if any(child):
-            xml.append(f'<geom name="{body}" class="arm" type="capsule" fromto="0 0 0 {_f(child)}" size="{radius}"/>')
+            xml.append(f'<geom name="{body}" class="arm" type="capsule" fromto="0 0 0 {numbers(child)}" size="{radius}"/>')
         else:
             xml.append(f'<geom name="{body}" class="arm" type="sphere" size="{radius}"/>')
     xml.append(_gripper_xml(arm))
@@ -164,7 +161,7 @@ def robot_body_xml() -> str:
     """The robot's worldbody subtree (base at the world origin; the world places it per episode)."""
     bx, by, bz = CHASSIS_HALF
     tilt = HEAD_CAMERA_TILT
-    head_axes = _f((0, -1, 0, math.sin(tilt), 0, math.cos(tilt)))
+    head_axes = numbers((0, -1, 0, math.sin(tilt), 0, math.cos(tilt)))
     wheels = "".join(
         f'<geom class="visual" type="cylinder" size="0.08 0.03" pos="{x} {y} 0.08" euler="{HALF_PI} 0 0" rgba="0.1 0.1 0.1 1"/>'
         for x, y in ((0.0, by + 0.005), (0.0, -by - 0.005))
@@ -176,12 +173,12 @@ def robot_body_xml() -> str:
         f'<joint name="{names.BASE_JOINTS[1]}" type="slide" axis="0 1 0" damping="0"/>'
         f'<joint name="{names.BASE_JOINTS[2]}" type="hinge" axis="0 0 1" damping="0"/>'
         f'<site name="{names.BASE_SITE}" pos="0 0 0" size="0.02" group="4"/>'
-        f'<geom name="{names.BASE_GEOM}" class="body" type="box" size="{_f(CHASSIS_HALF)}" pos="0 0 {CHASSIS_LIFT_OFF + bz}"/>'
+        f'<geom name="{names.BASE_GEOM}" class="body" type="box" size="{numbers(CHASSIS_HALF)}" pos="0 0 {CHASSIS_LIFT_OFF + bz}"/>'
         + wheels
         + f'<geom name="column" class="body" type="box" size="0.09 0.14 {(COLUMN_TOP - 0.35) / 2:.4f}" pos="-0.12 0 {(COLUMN_TOP + 0.35) / 2:.4f}"/>'
         f'<body name="{names.TORSO_BODY}" pos="0 0 {COLUMN_TOP}" gravcomp="1">'  # self-locking lift screw
         f'<inertial pos="-0.05 0 0.1" mass="15" diaginertia="0.5 0.5 0.3"/>'
-        f'<joint name="{names.LIFT_JOINT}" type="slide" axis="0 0 1" range="{_f(LIFT_RANGE)}" damping="800" armature="5"/>'
+        f'<joint name="{names.LIFT_JOINT}" type="slide" axis="0 0 1" range="{numbers(LIFT_RANGE)}" damping="800" armature="5"/>'
         '<geom name="torso_back" class="body" type="box" size="0.08 0.13 0.06" pos="-0.08 0 0.0"/>'
         f'<geom name="torso_chest" class="body" type="box" size="0.05 0.2 0.05" pos="{ARM_MOUNT_X - 0.08:.3f} 0 0"/>'
         '<geom name="neck" class="body" type="capsule" fromto="-0.08 0 0.06 -0.08 0 0.3" size="0.03"/>'
@@ -206,7 +203,7 @@ def robot_actuator_xml() -> str:
         f'<velocity name="{turn}" site="{site}" gear="0 0 0 0 0 1" kv="{BASE_KV_TURN}" '
         f'ctrlrange="-2 2" forcerange="{-BASE_TORQUE} {BASE_TORQUE}"/>',
         f'<position name="{names.LIFT_ACTUATOR}" joint="{names.LIFT_JOINT}" kp="60000" '
-        f'ctrlrange="{_f(LIFT_RANGE)}" forcerange="{-LIFT_FORCE} {LIFT_FORCE}"/>',
+        f'ctrlrange="{numbers(LIFT_RANGE)}" forcerange="{-LIFT_FORCE} {LIFT_FORCE}"/>',
     ]
     for arm in ("left", "right"):
         for spec, name in zip(RM65_JOINTS, names.arm_actuators(arm)):

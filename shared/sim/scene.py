@@ -29,13 +29,16 @@ class Light:
 
 @dataclass(frozen=True)
 class Push:
-    """A push that shuts the door: starts at ``time`` s once the door is open enough."""
+    """A push that shuts the door: starts at ``time`` once the door is open ``min_door_angle``."""
 
     time: float
+    """Earliest start after the episode start, s."""
     force: float
     """N, at the leaf's free edge, normal to the leaf, toward shut."""
     duration: float
+    """s."""
     min_door_angle: float
+    """rad."""
 
 
 @dataclass(frozen=True)
@@ -45,21 +48,30 @@ class Scene:
     start_x: float
     """Base centre, world x, m (the wall's robot-side face is x = 0)."""
     start_y: float
+    """Base centre, world y, m (the doorway centre is y = 0)."""
     start_yaw: float
     """rad, 0 = facing the door (world +x)."""
     start_lift: float
+    """m."""
     door_mass: float
+    """kg."""
     hinge_damping: float
+    """N·m·s/rad."""
     hinge_stiffness: float
+    """N·m/rad."""
     hinge_frictionloss: float
+    """N·m."""
     door_rgb: RGB
     handle_rgb: RGB
     frame_rgb: RGB
     wall_rgb: RGB
     floor_rgb: RGB
     lights: tuple[Light, ...]
+    """The lights switched on, in model order (``names.LIGHTS``)."""
     ambient: float
+    """Headlight ambient intensity, 0 .. 1."""
     push: Push | None
+    """The ``disturbance`` scenario's push; None in the other scenarios."""
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready dict (lists for tuples), as kept in ``EpisodeMeta.scene``."""

@@ -12,6 +12,7 @@ import numpy as np
 from doorpass.sim import names
 from doorpass.sim.config import SimConfig
 from doorpass.sim.door_mjcf import door_defaults_xml, door_xml, latch_xml, wall_xml
+from doorpass.sim.mjcf_text import numbers
 from doorpass.sim.robot_mjcf import (
     robot_actuator_xml,
     robot_body_xml,
@@ -65,9 +66,9 @@ def scene_xml(config: SimConfig) -> str:
     {door_defaults_xml()}
   </default>
   <worldbody>
-    <geom name="floor" type="plane" size="6 6 2" material="floor" rgba="{" ".join(map(str, NOMINAL_COLORS["floor"]))} 1" contype="1" conaffinity="1"/>
+    <geom name="floor" type="plane" size="6 6 2" material="floor" rgba="{numbers((*NOMINAL_COLORS["floor"], 1.0))}" contype="1" conaffinity="1"/>
     {lights}
-    <camera name="{names.OVERVIEW_CAMERA}" pos="{" ".join(map(str, OVERVIEW_POS))}"
+    <camera name="{names.OVERVIEW_CAMERA}" pos="{numbers(OVERVIEW_POS)}"
             xyaxes="{_look_at_xyaxes(OVERVIEW_POS, OVERVIEW_TARGET)}" fovy="60"/>
     {wall_xml()}
     {door_xml(config.door)}

@@ -118,6 +118,11 @@ class DoorWorld:
         self.data = mujoco.MjData(self.model)
         self.substeps = _substeps(config)
         self.control_dt = self.substeps * self.model.opt.timestep
+        if round(config.episode.time_limit / self.control_dt) < 1:
+            raise ConfigError(
+                f"episode.time_limit={config.episode.time_limit:g} s: an episode needs at least one control "
+                f"period of {self.control_dt:g} s"
+            )
         m = self.model
         self._base_qpos = np.array([_qpos_address(m, n) for n in names.BASE_JOINTS])
         self._base_dof = np.array([_dof_address(m, n) for n in names.BASE_JOINTS])
@@ -311,6 +316,8 @@ class DoorWorld:
             self.progress.handle_turned = True
 
     def _classify_geoms(self) -> None:
+        """``_watched_pair`` (ngeom, ngeom) bool: robot against wall, frame, leaf or handle, finger
+        pads on the handle (a grasp) excluded; contacts of these pairs are measured."""
         m = self.model
         robot_root = m.body(names.BASE_BODY).id
         robot = np.array([m.body_rootid[m.geom_bodyid[g]] == robot_root for g in range(m.ngeom)])
@@ -325,8 +332,7 @@ class DoorWorld:
         handle = m.geom_bodyid == m.body(names.HANDLE_BODY).id
         hit = np.outer(robot, obstacle)
         grasp = np.outer(finger, handle)
-        watched = (hit | hit.T) & ~(grasp | grasp.T)
-        self._watched_pair = watched
+        self._watched_pair = (hit | hit.T) & ~(grasp | grasp.T)
 
     def _watch_contacts(self) -> None:
         d = self.data
@@ -363,7 +369,7 @@ class DoorWorld:
     def _update_progress(self) -> None:
         d = self.data
         self.progress.max_door_angle = max(self.progress.max_door_angle, float(d.qpos[self._hinge_qpos]))
-        x, y, yaw = d.qpos[self._base_qpos]
+        yaw = d.qpos[self._base_qpos[2]]
         vx, vy = d.qvel[self._base_dof[:2]]
         lateral = abs(-math.sin(yaw) * vx + math.cos(yaw) * vy)
         self.stats.max_lateral_slip = max(self.stats.max_lateral_slip, lateral)
