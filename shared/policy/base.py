@@ -120,8 +120,8 @@ class Policy(nn.Module, ABC):
         return sum(p.numel() for p in self.parameters() if p.requires_grad or not trainable_only)
 
     def parameter_counts(self) -> dict[str, int]:
-        """Parameters per top-level part (``obs_encoder``, ``noise_net``, ...) plus ``total`` and
-        ``trainable``: JSON-ready, for logging."""
+        """Parameters per top-level part (``obs_encoder``, ``noise_net``, ACT's ``backbones``, ...)
+        plus ``total`` and ``trainable``: JSON-ready (``bench/bench_policy_latency.py`` prints them)."""
         counts: dict[str, int] = {}
         for name, parameter in self.named_parameters():
             part = name.split(".", 1)[0]
