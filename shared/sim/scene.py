@@ -8,13 +8,13 @@
 from __future__ import annotations
 
 import colorsys
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from doorpass.config import config_to_dict
 from doorpass.sim.config import SCENARIOS, ColorRange, LightingRandomization, Range, SimConfig
 
 RGB = tuple[float, float, float]
@@ -75,7 +75,7 @@ class Scene:
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready dict (lists for tuples), as kept in ``EpisodeMeta.scene``."""
-        return _plain(dataclasses.asdict(self))
+        return config_to_dict(self)
 
 
 def draw_scene(config: SimConfig, seed: int, scenario: str = "nominal") -> Scene:
@@ -197,11 +197,3 @@ def _light(rng: np.random.Generator, lighting: LightingRandomization) -> Light:
         tuple(round(c, 6) for c in direction),  # type: ignore[arg-type]
         tuple(round(intensity * c, 6) for c in tint),  # type: ignore[arg-type]
     )
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
