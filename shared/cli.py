@@ -32,6 +32,7 @@ typical flow:
   doorpass collect --store work/demos.zarr --episodes 100 --workers 2
   doorpass dataset info --store work/demos.zarr
   doorpass train --store work/demos.zarr --config cpu-small
+  doorpass eval --run RUN_ID --checkpoint all --episodes 20 --workers 2
 every sub-command takes --json (a one-line JSON summary, printed last) and --help.
 """
 

@@ -21,6 +21,14 @@ from doorpass.errors import DoorpassError
 REACH_TIMEOUT_S = 3.0
 """How long to wait for a cluster's port to answer before calling the address unreachable."""
 
+ROLLOUT_WORKER_ENV: dict[str, str] = {
+    "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+    "LP_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+}
+"""Environment of the Ray workers that simulate (the collector's and the evaluator's): offscreen GL,
+and one thread each (one worker per core)."""
+
 DEFAULT_GCS_PORT = 6379
 DEFAULT_CLIENT_PORT = 10001
 

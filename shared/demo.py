@@ -19,7 +19,7 @@ from typing import Any
 from doorpass.commandline import add_common, non_negative_int, positive_int
 from doorpass.errors import DoorpassError
 
-STAGES_NOT_BUILT: tuple[str, ...] = ("eval", "promote", "gateway serve", "robot sim")
+STAGES_NOT_BUILT: tuple[str, ...] = ("promote", "gateway serve", "robot sim")
 """Stages of the whole loop (DESIGN.md) whose services do not exist yet."""
 
 
@@ -30,10 +30,11 @@ class DemoStageFailed(DoorpassError):
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "demo",
-        help="the loop, small, on embedded defaults: collect, inspect, train (what is built so far)",
+        help="the loop, small, on embedded defaults: collect, inspect, train, evaluate (what is built so far)",
         description=(
             "Run the loop on embedded defaults: expert rollouts on a local Ray into a local zarr store, "
-            "the store's summary, and a short cpu-small training run tracked in MLflow on sqlite. "
+            "the store's summary, a short cpu-small training run tracked in MLflow on sqlite, and its "
+            "checkpoint driving the simulated robot (success rate logged to the run). "
             f"Not built yet, and listed as such: {', '.join(STAGES_NOT_BUILT)}."
         ),
     )
@@ -43,6 +44,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0, help="collection seed (default: 0)")
     parser.add_argument("--train-steps", type=positive_int, default=200, help="training steps (default: 200)")
     parser.add_argument("--config", default="cpu-small", help="train preset (default: cpu-small)")
+    parser.add_argument(
+        "--eval-episodes", type=positive_int, default=2, help="closed-loop evaluation episodes (default: 2)"
+    )
     add_common(parser)
     parser.set_defaults(handler=run)
 
@@ -62,6 +66,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "train", "--store", str(store), "--config", args.config, "--steps", str(args.train_steps),
         "--checkpoint-every", str(args.train_steps), "--tracking-uri", tracking_uri,
     )
+    evaluated = _stage(
+        "eval", "--run", trained["run_id"], "--episodes", str(args.eval_episodes), "--workers", str(args.workers),
+        "--tracking-uri", tracking_uri,
+    )
+    print(
+        f"demo: the policy passed the door in {evaluated['successes']} of {evaluated['episodes']} simulated "
+        f"episodes; browse the run with: mlflow ui --backend-store-uri {tracking_uri}",
+        file=sys.stderr,
+    )
     return {
         "store": str(store),
         "episodes": collected.get("episodes"),
@@ -71,6 +84,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "run_id": trained.get("run_id"),
         "tracking_uri": tracking_uri,
         "final_loss": trained.get("final_loss"),
+        "eval_episodes": evaluated["episodes"],
+        "eval_successes": evaluated["successes"],
+        "eval_success_rate": evaluated["success_rate"],
         "stages_not_built": list(STAGES_NOT_BUILT),
         "seconds": round(time.perf_counter() - started, 1),
     }

@@ -64,3 +64,16 @@ def index(names: tuple[str, ...], name: str) -> int:
         return names.index(name)
     except ValueError:
         raise KeyError(f"'{name}' is not one of {names}") from None
+
+
+POSITION_ACTIONS: tuple[str, ...] = ("lift", *_arm("left"), *_arm("right"))
+"""Action entries that are position targets of a joint the state measures under the same name
+(lift and arm joints): the ones a policy may predict relative to the measured position."""
+
+
+def position_action_pairs() -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(indices in ``ACTION_NAMES``, indices in ``STATE_NAMES``) of :data:`POSITION_ACTIONS`."""
+    return (
+        tuple(ACTION_NAMES.index(n) for n in POSITION_ACTIONS),
+        tuple(STATE_NAMES.index(n) for n in POSITION_ACTIONS),
+    )

@@ -15,3 +15,10 @@ def scene_seed(collection_seed: int, index: int) -> int:
         raise ValueError(f"seeds and indices are non-negative, got {collection_seed}, {index}")
     state = np.random.SeedSequence([collection_seed, index]).generate_state(1, dtype=np.uint32)
     return int(state[0])
+
+
+TUNING_SEEDS: tuple[int, ...] = (0, 1, 3, 5, 7, 11, 2024, 4048)
+"""Seeds the project's own tuning used, in one place: the expert was tuned on collections with
+these seeds, and policy recipes were compared by evaluations with these seeds. Figures the project
+reports come from other seeds (``docs/evaluation.md`` says which); a test that needs an episode
+nobody tuned on picks a seed outside this tuple."""

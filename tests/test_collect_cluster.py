@@ -181,3 +181,35 @@ def test_jobs_submit_status_and_logs_through_the_dashboard(cluster, tmp_path):
 
     unknown = doorpass("jobs", "status", "raysubmit_nope", "--address", cluster.dashboard)
     assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1
+
+
+def test_the_evaluator_service_runs_as_a_ray_job_on_the_cluster(cluster, tmp_path):
+    """``doorpass jobs submit ... evaluator serve --once``: the job's driver on the head scores a
+    checkpoint with actors on the cluster, and records it in MLflow."""
+    from mlflow import MlflowClient
+
+    from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
+
+    store = write_store(tmp_path / "store.zarr", episodes=2)
+    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    train = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
+             "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
+    run_id = summary_of(run_cli(train, tracking_uri, tmp_path))["run_id"]
+    submitted = doorpass(
+        "jobs", "submit", "--address", cluster.dashboard, "--json",
+        "evaluator", "serve", "--once", "--episodes", "2", "--workers", "2", "--seed", "9",
+        "--set", "episode.time_limit=1.0", "--tracking-uri", tracking_uri, "--json",
+    )  # fmt: skip
+    assert submitted.returncode == 0, submitted.stderr
+    job_id = last_json(submitted.stdout)["job_id"]
+    deadline = time.monotonic() + 180
+    while True:
+        status = last_json(doorpass("jobs", "status", job_id, "--address", cluster.dashboard, "--json").stdout)["status"]
+        if status in ("SUCCEEDED", "FAILED", "STOPPED") or time.monotonic() > deadline:
+            break
+        time.sleep(1)
+    logs = doorpass("jobs", "logs", job_id, "--address", cluster.dashboard).stdout
+    assert status == "SUCCEEDED", logs[-3000:]
+    assert json.loads([line for line in logs.splitlines() if line.startswith("{")][-1])["scored"] == 1
+    history = MlflowClient(tracking_uri).get_metric_history(run_id, "eval/nominal/episodes")
+    assert [(m.step, m.value) for m in history] == [(2, 2.0)]

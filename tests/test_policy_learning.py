@@ -66,7 +66,7 @@ def test_visual_diffusion_learns_the_episode_from_the_camera_frames_alone():
     torch.manual_seed(0)
     policy = make_policy(config, stats)
     before = _executed_error(policy, batch, stats).mean()
-    _train(policy, batch, steps=150, lr=1e-3)
+    _train(policy, batch, steps=250, lr=1e-3)  # one crop per window: a little more augmentation to fit
     error = _executed_error(policy, batch, stats).mean()
     assert error < 0.1 < before
 

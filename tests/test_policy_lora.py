@@ -54,6 +54,16 @@ def test_adapters_wrap_the_unet_and_every_camera_encoder():
     assert not any(isinstance(policy.get_submodule(t), nn.ConvTranspose1d) for t in targets)
 
 
+def test_adapters_reach_acts_attention_projections():
+    config = tiny("act")
+    policy = make_policy(config, random_stats(config))
+    targets = set(lora_targets(policy))
+    for block in ("encoder.0.attention", "decoder.0.attention", "decoder.0.cross_attention", "vae_encoder.0.attention"):
+        assert {f"{block}.{p}_proj" for p in ("q", "k", "v", "out")} <= targets, block
+    add_lora(policy, LoraSettings(rank=2))
+    assert any("q_proj.lora_A" in name for name, p in policy.named_parameters() if p.requires_grad)
+
+
 @pytest.mark.parametrize("kind", ["diffusion", "act"])
 def test_merged_and_unmerged_policies_give_the_same_actions(kind):
     policy, batch, _, _ = _fine_tuned(kind)

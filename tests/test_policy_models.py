@@ -151,6 +151,28 @@ def test_random_crop_in_training_and_centre_crop_in_evaluation():
     assert len({tuple(c[0, 0].tolist()) for c in crops}) > 1  # offsets differ between frames
 
 
+def test_training_crops_one_offset_per_camera_per_window():
+    """The T_o frames of one camera in one window share a crop; windows and cameras do not."""
+    config = tiny("diffusion")
+    policy = make_policy(config, random_stats(config)).train()
+    seen: list[torch.Tensor] = []
+    for module in policy.modules():
+        if isinstance(module, FramePreprocess):
+            module.register_forward_hook(lambda _module, _inputs, output: seen.append(output))
+    # every frame the same ramp image, so a crop's top-left value tells its offset
+    h, w = config.image_shape
+    ramp = torch.arange(h * w, dtype=torch.int64).remainder(251).to(torch.uint8).view(1, 1, 1, h, w)
+    batch = random_batch(config, batch_size=8)
+    for camera in config.cameras:
+        batch["images"][camera] = ramp.expand(8, config.n_obs_steps, 3, h, w).contiguous()
+    torch.manual_seed(3)
+    policy.compute_loss(batch)
+    for crops in seen:  # (B * T_o, 3, h', w') of one camera
+        corners = crops[:, 0, 0, 0].view(8, config.n_obs_steps)
+        assert torch.all(corners == corners[:, :1]), "frames of one window were cropped differently"
+        assert len(set(corners[:, 0].tolist())) > 1, "every window got the same crop"
+
+
 def test_one_encoder_per_camera_unless_the_ablation_shares_one():
     separate = _policy("diffusion")
     assert set(separate.obs_encoder.encoders) == {"head", "left_wrist", "right_wrist"}
@@ -303,3 +325,31 @@ def test_select_action_is_reproducible_with_a_generator():
         policy.reset()
         first.append(policy.select_action(obs, generator=torch.Generator().manual_seed(9)))
     assert torch.equal(first[0], first[1])
+
+
+def test_relative_positions_round_trip_and_leave_velocities_and_grippers_absolute(tmp_path):
+    from dataclasses import replace
+
+    from doorpass.data import EpisodeStore
+    from doorpass.data.windows import WindowDataset
+    from doorpass.layout import POSITION_ACTIONS, position_action_pairs
+    from train_support import write_store
+
+    config = replace(tiny("state"), relative_positions=True)
+    store = EpisodeStore.open(write_store(tmp_path / "s.zarr", 2, steps=30))
+    windows = WindowDataset(store, config)
+    stats = windows.stats()
+    policy = make_policy(config, stats).eval()
+    sample = windows[5]
+    action, state = sample["action"][None], sample["state"][None]
+    normalized = policy.normalize_action(action, state)
+    assert torch.allclose(policy.unnormalize_action(normalized, state), action, atol=1e-5)
+    action_index, state_index = position_action_pairs()
+    relative = action[0, :, list(action_index)] - state[0, -1, list(state_index)]
+    # the learned targets of position entries are offsets from the current step, within the stats' range
+    lo = torch.tensor(stats["action"].min)[list(action_index)]
+    hi = torch.tensor(stats["action"].max)[list(action_index)]
+    assert torch.all(relative >= lo - 1e-5) and torch.all(relative <= hi + 1e-5)
+    absolute = [i for i in range(17) if i not in action_index]
+    assert torch.allclose(normalized[0, :, absolute], policy.normalizer.normalize("action", action)[0, :, absolute])
+    assert len(POSITION_ACTIONS) == 13

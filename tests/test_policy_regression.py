@@ -3,6 +3,11 @@
 A refactor that changes initialization order, the noise schedule, the sampler, normalization or the
 loss changes these numbers. If a change is meant to alter results, re-pin the values here in the
 same change and say why (the numbers were produced by this file's ``_train_and_predict``).
+
+Re-pinned when the DDIM sampler was made to agree with diffusers' ``DDIMScheduler`` (float32
+schedule, "leading" step spacing, noise estimate taken before clipping) and training crops became
+one per camera per window (the visual losses), and again when ACT's attention got its own
+``Linear`` projections (so LoRA reaches them; new initialization, ACT's values).
 """
 
 from __future__ import annotations
@@ -17,24 +22,24 @@ torch.set_num_threads(1)
 
 PINNED = {
     "diffusion": (
-        [0.37666, 0.38378, 0.32627],
-        [[0.6426, -0.0153, 0.0386, -0.2803, 0.0989], [0.2105, 0.3227, 0.2832, -0.6908, 0.4398]],
-        -0.03369,
+        [0.40088, 0.35963, 0.31551],
+        [[0.7421, 0.06, -0.1004, -0.2746, -0.1261], [0.4865, 0.073, -0.1325, -0.3991, 0.3463]],
+        -0.04807,
     ),
     "state": (
         [0.37877, 0.35457, 0.32644],
-        [[0.4688, -0.0273, -0.095, 0.2988, -0.206], [0.1159, -0.2591, -0.271, 0.8429, -0.0521]],
-        -0.07019,
+        [[0.4766, -0.0138, -0.0899, 0.3073, -0.2129], [0.1327, -0.247, -0.2694, 0.8466, -0.059]],
+        -0.07121,
     ),
     "state-epsilon": (
         [1.14416, 1.17924, 1.07014],
-        [[-0.8692, -1.2945, -1.1466, -0.6082, -1.2561], [1.4373, -0.7474, 1.1148, -0.9262, 0.7148]],
-        0.04528,
+        [[1.0232, -0.6553, -0.992, 0.053, 0.0778], [0.8835, 0.5297, 0.9236, -0.9262, -0.9648]],
+        0.0066,
     ),
     "act": (
-        [74.12081, 57.30111, 41.72455],
-        [[0.3293, 0.3, -0.0921, 0.0585, 0.0809], [0.2174, 0.3743, 0.4894, -0.0445, -0.0185]],
-        0.02505,
+        [74.30518, 55.86925, 41.32285],
+        [[0.2046, -0.0751, 0.0707, 0.4147, 0.0241], [0.1449, -0.099, 0.0288, 0.2933, 0.0572]],
+        0.09053,
     ),
 }
 

@@ -11,7 +11,7 @@ from mlflow import MlflowClient
 
 from doorpass.cli import main
 from doorpass.policy.checkpoint import load_policy, load_tensors
-from doorpass.services.trainer.checkpoints import InitSourceError, resolve_init_source
+from doorpass.tracking import PolicySourceError, resolve_policy_source
 from train_support import VISUAL_TINY, sets, write_store
 
 
@@ -69,15 +69,15 @@ def test_lora_trains_only_adapters_and_the_merged_export_gives_the_same_actions(
 def test_init_from_takes_a_folder_a_run_id_and_a_runs_uri(base_run, tmp_path):
     _, tracking_uri, base = base_run
     folder = Path(base["checkpoint"])
-    assert resolve_init_source(str(folder), tracking_uri, tmp_path / "a") == folder / "policy"
-    by_run = resolve_init_source(base["run_id"], tracking_uri, tmp_path / "b")
-    by_uri = resolve_init_source(base["checkpoint_uri"], tracking_uri, tmp_path / "c")
+    assert resolve_policy_source(str(folder), tracking_uri, tmp_path / "a", flag="--init-from") == folder / "policy"
+    by_run = resolve_policy_source(base["run_id"], tracking_uri, tmp_path / "b", flag="--init-from")
+    by_uri = resolve_policy_source(base["checkpoint_uri"], tracking_uri, tmp_path / "c", flag="--init-from")
     for found in (by_run, by_uri):
         assert (found / "policy.json").read_text() == (folder / "policy" / "policy.json").read_text()
-    with pytest.raises(InitSourceError, match="not a checkpoint folder, an MLflow run id"):
-        resolve_init_source("no-such-thing", tracking_uri, tmp_path / "d")
-    with pytest.raises(InitSourceError, match="no such MLflow run"):
-        resolve_init_source("0" * 32, tracking_uri, tmp_path / "e")
+    with pytest.raises(PolicySourceError, match="not a checkpoint folder, an MLflow run id"):
+        resolve_policy_source("no-such-thing", tracking_uri, tmp_path / "d", flag="--init-from")
+    with pytest.raises(PolicySourceError, match="no such MLflow run"):
+        resolve_policy_source("0" * 32, tracking_uri, tmp_path / "e", flag="--init-from")
 
 
 def _observation(policy):

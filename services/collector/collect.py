@@ -11,6 +11,7 @@ their episodes before sending them, so the writer only writes files.
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -69,13 +70,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     )
     # Refuse a wrong store, and find a finished collection, before spending seconds on Ray.
     EpisodeStore.check_writable(request.store, request.shapes, request.preset)
+    from doorpass.expert.action_noise import ActionNoiseConfig
     from doorpass.expert.rollout import run_episode
 
+    rollout = run_episode
+    if args.action_noise > 0:
+        rollout = functools.partial(run_episode, action_noise=ActionNoiseConfig(scale=args.action_noise))
     if (request.store / "zarr.json").is_file():
         if not missing_indices(EpisodeStore.open(request.store), request.seed, request.episodes):
-            return collect(request, run_episode)
+            return {**collect(request, rollout), "action_noise": args.action_noise}
     with ray_cluster(cluster_address(args.ray_address), num_cpus=args.workers):
-        return collect(request, run_episode)
+        return {**collect(request, rollout), "action_noise": args.action_noise}
 
 
 def missing_indices(store: EpisodeStore, seed: int, episodes: int) -> list[int]:

@@ -9,6 +9,7 @@ from doorpass.commandline import (
     add_overrides,
     add_ray,
     lazy_handler,
+    non_negative_float,
     non_negative_int,
     positive_int,
 )
@@ -27,6 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--scenario", default="nominal", help="nominal | disturbance | unseen_colors (default: nominal)"
     )
     expert.add_argument("--video", default=None, metavar="PATH", help="write a video of the first episode")
+    add_action_noise(expert)
     add_overrides(expert)
     add_common(expert)
     expert.set_defaults(handler=lazy_handler("doorpass.services.collector.expert_run:run"))
@@ -38,6 +40,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     collect.add_argument("--seed", type=non_negative_int, default=0, help="collection seed (default: 0)")
     collect.add_argument("--preset", default="paper", help="sim preset under configs/sim (default: paper)")
     collect.add_argument("--scenario", default="nominal", help="nominal | disturbance (default: nominal)")
+    add_action_noise(collect)
     add_overrides(collect)
     add_ray(collect)
     add_common(collect)
@@ -54,3 +57,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     export.add_argument("--out", required=True, help="path of the zarr replay buffer to write")
     add_common(export)
     export.set_defaults(handler=lazy_handler("doorpass.services.collector.dataset:export"))
+
+
+def add_action_noise(parser: argparse.ArgumentParser) -> None:
+    """``--action-noise SCALE``: DART noise on the executed actions (:mod:`doorpass.expert.action_noise`)."""
+    parser.add_argument(
+        "--action-noise",
+        type=non_negative_float,
+        default=0.0,
+        metavar="SCALE",
+        help="perturb the executed actions by this multiple of the default noise while recording the "
+        "expert's own (DART); each episode draws its share from [0, SCALE] (default: 0, none)",
+    )

@@ -26,6 +26,7 @@ class ExpertRunError(DoorpassError):
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Handler of ``doorpass expert``; returns the summary."""
+    from doorpass.expert.action_noise import ActionNoiseConfig
     from doorpass.expert.rollout import EpisodeRunner
     from doorpass.sim.config import load_sim_config
 
@@ -43,7 +44,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
                 video = EpisodeVideo(args.video, fps=sim_config.control.control_hz)
             try:
-                episode = runner.run(args.preset, args.scenario, args.seed, index, render=False, video=video)
+                episode = runner.run(
+                    args.preset,
+                    args.scenario,
+                    args.seed,
+                    index,
+                    render=False,
+                    video=video,
+                    action_noise=ActionNoiseConfig(scale=args.action_noise),
+                )
             finally:
                 if video is not None:
                     video.close()
@@ -71,6 +80,7 @@ def summarize(metas: list, args: argparse.Namespace, seconds: float) -> dict[str
         "seed": args.seed,
         "preset": args.preset,
         "scenario": args.scenario,
+        "action_noise": args.action_noise,
         "failures_by_stage": dict(stages.most_common()),
         "failures": dict(failures.most_common()),
         "failed_indices": [m.index for m in metas if not m.success],

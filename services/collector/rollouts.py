@@ -17,6 +17,7 @@ from typing import Any
 
 import ray
 
+from doorpass.cluster import ROLLOUT_WORKER_ENV
 from doorpass.data.episode import Episode
 from doorpass.data.episode_io import PackedEpisode, pack_episode
 
@@ -24,18 +25,11 @@ Rollout = Callable[..., Episode]
 """``rollout(sim_config, preset_name, scenario, collection_seed, index, render=True) -> Episode``,
 the signature of :func:`doorpass.expert.rollout.run_episode`."""
 
-WORKER_ENV: dict[str, str] = {
-    "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-    "LP_NUM_THREADS": "1",
-    "OMP_NUM_THREADS": "1",
-}
-"""Environment of rollout workers: offscreen GL, and one thread each (one worker per core)."""
-
 TASK_RETRIES = 3
 """Times Ray reruns a rollout whose worker process or node died before it returned."""
 
 
-@ray.remote(num_cpus=1, max_retries=TASK_RETRIES, retry_exceptions=False, runtime_env={"env_vars": WORKER_ENV})
+@ray.remote(num_cpus=1, max_retries=TASK_RETRIES, retry_exceptions=False, runtime_env={"env_vars": ROLLOUT_WORKER_ENV})
 def rollout_task(
     rollout: Rollout, sim_config: Any, preset: str, scenario: str, collection_seed: int, index: int
 ) -> tuple[PackedEpisode, dict[str, Any]]:

@@ -8,6 +8,7 @@ scratch, and then travel inside the model.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,12 +17,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from doorpass.data import EpisodeStore, StoreError
+from doorpass.data import EpisodeStore, StoreError, parse_key
 from doorpass.data.windows import WindowDataset
 from doorpass.errors import DoorpassError
 from doorpass.policy.config import PolicyConfig
 from doorpass.policy.normalize import FeatureStats, StatsError
 from doorpass.services.trainer.config import TrainConfig
+from doorpass.tracking import COLLECTION_SEEDS_TAG
 
 
 class TrainingDataError(DoorpassError):
@@ -66,6 +68,7 @@ def dataset_tags(episodes: EpisodeSet) -> dict[str, Any]:
         "doorpass.dataset.fingerprint": episodes.fingerprint,
         "doorpass.dataset.episodes": len(episodes.keys),
         "doorpass.dataset.steps": episodes.steps,
+        COLLECTION_SEEDS_TAG: json.dumps(sorted({parse_key(key)[0] for key in episodes.keys})),
     }
 
 

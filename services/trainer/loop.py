@@ -32,6 +32,7 @@ from doorpass.services.trainer.config import TrainConfig, resolve_policy_config
 from doorpass.services.trainer.data import EpisodeSet, batches, dataset_tags, select_episodes, training_windows
 from doorpass.services.trainer.optim import build_optimizer, build_scheduler
 from doorpass.services.trainer.state import TrainingState, load_state, save_state
+from doorpass.tracking import checkpoint_artifact
 
 
 class TrainingDiverged(DoorpassError):
@@ -238,7 +239,7 @@ def _prepare(job: TrainJob, config: TrainConfig, rank: int, device: torch.device
     torch.manual_seed(config.seed)  # the same initial weights on every rank
     resume = None
     if job.resume_checkpoint is not None:
-        resume = tracking.download_checkpoint(job.tracking_uri, job.run_id, job.resume_checkpoint, work / "resume")
+        resume = tracking.download_artifacts(job.tracking_uri, job.run_id, job.resume_checkpoint, work / "resume")
         policy, ema_weights, ema_step = checkpoints.resumed_policy(resume, policy_config)
     else:
         stats = stats_from_json(job.stats)
@@ -276,7 +277,7 @@ def _write_checkpoint(
     job: TrainJob, trainee: _Trainee, state: TrainingState, work: Path, final: bool
 ) -> tuple[Path, str]:
     """Write ``<work>/checkpoints/step_<N>/`` (see :mod:`.checkpoints`); returns it and its artifact path."""
-    artifact = f"checkpoints/step_{state.step:08d}"
+    artifact = checkpoint_artifact(state.step)
     folder = work / artifact
     shutil.rmtree(folder, ignore_errors=True)
     extra = {"step": state.step, "run_id": job.run_id, "store": job.store}

@@ -18,44 +18,24 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from doorpass.errors import DoorpassError
+from doorpass.tracking import (
+    LAST_CHECKPOINT_TAG,
+    LAST_STEP_TAG,
+    TrackingError,
+    client,
+    download_artifacts,
+    first_line,
+    resolve_tracking_uri,
+    work_dir,
+)
 
 EXPERIMENT_DEFAULT = "doorpass-train"
 """Experiment of training runs unless ``$MLFLOW_EXPERIMENT_NAME`` names another."""
 
 IDENTITY_TAG = "doorpass.train.identity"
-LAST_CHECKPOINT_TAG = "doorpass.train.last_checkpoint"
-"""Artifact path of the newest complete checkpoint, set only after its upload finished."""
-LAST_STEP_TAG = "doorpass.train.last_checkpoint_step"
 ERROR_TAG = "doorpass.train.error"
 MAX_PARAM_LENGTH = 6000
 """MLflow's limit on a param value (characters)."""
-
-
-class TrackingError(DoorpassError):
-    """The MLflow server cannot be reached or refuses a request."""
-
-
-def work_dir() -> Path:
-    """The embedded defaults' folder, ``./work`` under the current directory."""
-    return Path.cwd() / "work"
-
-
-def resolve_tracking_uri(flag: str | None) -> str:
-    """``--tracking-uri``, else ``$MLFLOW_TRACKING_URI``, else ``sqlite:///<cwd>/work/mlflow.db``."""
-    uri = flag or os.environ.get("MLFLOW_TRACKING_URI")
-    if uri:
-        return uri
-    folder = work_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    return f"sqlite:///{(folder / 'mlflow.db').resolve()}"
-
-
-def client(tracking_uri: str):
-    """An :class:`mlflow.MlflowClient` for ``tracking_uri``."""
-    from mlflow import MlflowClient
-
-    return MlflowClient(tracking_uri=tracking_uri)
 
 
 def experiment_id(tracking_uri: str) -> str:
@@ -188,23 +168,3 @@ class RunLogger:
         if error is not None:
             self.set_tags({ERROR_TAG: error[:MAX_PARAM_LENGTH]})
         self._client.set_terminated(self.run_id, status=status)
-
-
-def download_checkpoint(tracking_uri: str, run_id: str, artifact_path: str, destination: Path) -> Path:
-    """Copy a run's checkpoint folder ``artifact_path`` to ``destination``; returns the local folder."""
-    import mlflow.artifacts
-
-    destination.mkdir(parents=True, exist_ok=True)
-    try:
-        local = mlflow.artifacts.download_artifacts(
-            run_id=run_id, artifact_path=artifact_path, dst_path=str(destination), tracking_uri=tracking_uri
-        )
-    except Exception as error:
-        raise TrackingError(f"cannot download {artifact_path} of run {run_id}: {first_line(error)}") from None
-    return Path(local)
-
-
-def first_line(error: BaseException) -> str:
-    """The first line of an error's message (MLflow's can hold whole server responses)."""
-    text = str(error).strip().splitlines()
-    return text[0] if text else type(error).__name__

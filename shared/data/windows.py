@@ -18,7 +18,7 @@ from torch.utils.data import Dataset
 
 from doorpass.data.store import EpisodeStore
 from doorpass.errors import DoorpassError
-from doorpass.layout import ACTION_NAMES, PRIVILEGED_NAMES, STATE_NAMES
+from doorpass.layout import ACTION_NAMES, PRIVILEGED_NAMES, STATE_NAMES, position_action_pairs
 from doorpass.policy.config import PolicyConfig
 from doorpass.policy.normalize import FeatureStats
 
@@ -121,11 +121,33 @@ class WindowDataset(Dataset):
         return sample
 
     def stats(self) -> dict[str, FeatureStats]:
-        """Statistics of state, action (and privileged) over every step of the chosen episodes."""
-        return {
+        """Statistics of state, action (and privileged) over every step of the chosen episodes.
+
+        With ``config.relative_positions`` the action statistics are those of what the policy
+        learns: every window's chunk, its lift and joint targets less their measured positions at
+        the window's current step.
+        """
+        stats = {
             name: FeatureStats.from_array(np.concatenate([v[name] for v in self._vectors]))
             for name in self._vectors[0]
         }
+        if self.config.relative_positions:
+            stats["action"] = FeatureStats.from_array(self._relative_chunks().reshape(-1, len(ACTION_NAMES)))
+        return stats
+
+    def _relative_chunks(self) -> np.ndarray:
+        """(N, T_p, D_a) every window's actions with lift and joint targets relative to the current step."""
+        action_index, state_index = position_action_pairs()
+        chunks = []
+        for episode, vectors in enumerate(self._vectors):
+            length = self._lengths[episode]
+            starts = self.index[self.index[:, 0] == episode, 1]
+            steps = np.clip(starts[:, None] + np.arange(self.layout.horizon), 0, length - 1)  # (N, T_p)
+            current = np.clip(starts + self.layout.n_obs_steps - 1, 0, length - 1)  # (N,)
+            chunk = vectors["action"][steps].astype(np.float64)  # (N, T_p, D_a)
+            chunk[:, :, list(action_index)] -= vectors["state"][current][:, None, list(state_index)]
+            chunks.append(chunk)
+        return np.concatenate(chunks)
 
 
 def _check_store_fits(store: EpisodeStore, config: PolicyConfig) -> None:

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from doorpass.data.episode import Episode, EpisodeMeta
+from doorpass.expert.action_noise import ActionNoise, ActionNoiseConfig
 from doorpass.expert.config import ExpertConfig
 from doorpass.expert.stages import STAGES, DoorExpert
 from doorpass.layout import ARMS, CAMERAS
@@ -49,14 +50,24 @@ class EpisodeRunner:
         index: int,
         render: bool = True,
         video: EpisodeVideo | None = None,
+        action_noise: ActionNoiseConfig | None = None,
     ) -> Episode:
-        """Episode ``index`` of collection ``collection_seed``; ``video`` gets every frame. ``render=False`` skips the cameras: images are then (T, 0, 0, 3), fit for the
-        expert's own statistics (``doorpass expert``) but not for a store."""
+        """Episode ``index`` of collection ``collection_seed``; ``video`` gets every frame.
+
+        ``render=False`` skips the cameras: images are then (T, 0, 0, 3), fit for the expert's own
+        statistics (``doorpass expert``) but not for a store. ``action_noise``: the world executes
+        the expert's action plus this noise and the episode records the expert's action
+        (:mod:`doorpass.expert.action_noise`).
+        """
         world, expert = self.world, self.expert
         seed = scene_seed(collection_seed, index)
         scene = draw_scene(self.sim_config, seed, scenario)
         world.reset(scene)
         expert.reset()
+        noise = None
+        if action_noise is not None and action_noise.scale > 0:
+            noise = ActionNoise(action_noise, seed, world.control_dt)
+        low, high = world.action_limits()
         limit_steps = int(round(self.sim_config.episode.time_limit / world.control_dt))
         images: dict[str, list[np.ndarray]] = {c: [] for c in CAMERAS}
         states, actions, privileged, times, stages = [], [], [], [], []
@@ -71,9 +82,10 @@ class EpisodeRunner:
                     images[camera].append(world.render(camera))
             if video is not None:
                 video.capture(world)
-            action = expert.act()
+            action = np.clip(expert.act(), low, high)
             stages.append(expert.stage_index)
-            actions.append(world.apply_action(action).astype(np.float32))
+            actions.append(action.astype(np.float32))
+            world.apply_action(action if noise is None else action + noise.sample())
             try:
                 world.step()
             except SimulationUnstable as error:
@@ -113,6 +125,7 @@ class EpisodeRunner:
                 "ik_failures": expert.ik_failures,
                 "max_door_angle": world.progress.max_door_angle,
                 "progress": world.progress.to_json(),
+                "action_noise_scale": 0.0 if noise is None else noise.episode_scale,
                 **world.stats.to_json(),
             },
         )
@@ -172,13 +185,14 @@ def run_episode(
     collection_seed: int,
     index: int,
     render: bool = True,
+    action_noise: ActionNoiseConfig | None = None,
 ) -> Episode:
     """Episode ``index`` of collection ``collection_seed`` under ``sim_config`` (preset
     ``preset_name``, kept in the metadata) and ``scenario``; the scene seed is
-    :func:`doorpass.seeding.scene_seed` of the two. Never raises for an episode that goes wrong:
-    its ``meta.failure`` says where and why."""
+    :func:`doorpass.seeding.scene_seed` of the two; ``action_noise`` as in :meth:`EpisodeRunner.run`.
+    Never raises for an episode that goes wrong: its ``meta.failure`` says where and why."""
     runner = EpisodeRunner(sim_config)
     try:
-        return runner.run(preset_name, scenario, collection_seed, index, render=render)
+        return runner.run(preset_name, scenario, collection_seed, index, render=render, action_noise=action_noise)
     finally:
         runner.close()

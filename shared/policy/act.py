@@ -12,6 +12,7 @@ import math
 from typing import ClassVar
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from doorpass.policy.base import Batch, Policy
@@ -47,22 +48,52 @@ def _feed_forward(config: ACTConfig) -> nn.Sequential:
     )
 
 
+class Attention(nn.Module):
+    """Multi-head scaled dot-product attention with its four projections as plain ``nn.Linear``
+    layers, so LoRA adapters reach them (``nn.MultiheadAttention`` reads its weights directly).
+
+    ``forward(query (B, Lq, d), key (B, Lk, d), value (B, Lk, d), padding (B, Lk) bool, True =
+    ignore) -> (B, Lq, d)``.
+    """
+
+    def __init__(self, dim: int, heads: int, dropout: float) -> None:
+        super().__init__()
+        self.heads = heads
+        self.dropout = dropout
+        self.q_proj, self.k_proj, self.v_proj, self.out_proj = (nn.Linear(dim, dim) for _ in range(4))
+
+    def forward(self, query: Tensor, key: Tensor, value: Tensor, padding: Tensor | None = None) -> Tensor:
+        b, lq, d = query.shape
+
+        def heads(x: Tensor) -> Tensor:  # (B, L, d) -> (B, heads, L, d / heads)
+            return x.view(b, x.shape[1], self.heads, d // self.heads).transpose(1, 2)
+
+        mask = None if padding is None else ~padding[:, None, None, :]  # True = attend
+        attended = F.scaled_dot_product_attention(
+            heads(self.q_proj(query)),
+            heads(self.k_proj(key)),
+            heads(self.v_proj(value)),
+            attn_mask=mask,
+            dropout_p=self.dropout if self.training else 0.0,
+        )
+        return self.out_proj(attended.transpose(1, 2).reshape(b, lq, d))
+
+
 class EncoderBlock(nn.Module):
     """(B, L, d) -> (B, L, d): self-attention and a ReLU feed-forward, each residual then LayerNorm
-    (ACT's post-norm). Written out rather than ``nn.TransformerEncoderLayer``, whose inference fast
-    path reads the linear weights directly and would bypass LoRA adapters."""
+    (ACT's post-norm)."""
 
     def __init__(self, config: ACTConfig) -> None:
         super().__init__()
         d = config.dim_model
-        self.attention = nn.MultiheadAttention(d, config.n_heads, dropout=config.dropout, batch_first=True)
+        self.attention = Attention(d, config.n_heads, config.dropout)
         self.feed_forward = _feed_forward(config)
         self.norm_attention = nn.LayerNorm(d)
         self.norm_feed_forward = nn.LayerNorm(d)
         self.dropout = nn.Dropout(config.dropout)
 
     def forward(self, x: Tensor, padding: Tensor | None = None) -> Tensor:
-        attended, _ = self.attention(x, x, x, key_padding_mask=padding, need_weights=False)
+        attended = self.attention(x, x, x, padding)
         x = self.norm_attention(x + self.dropout(attended))
         return self.norm_feed_forward(x + self.dropout(self.feed_forward(x)))
 
@@ -74,8 +105,8 @@ class DecoderBlock(nn.Module):
     def __init__(self, config: ACTConfig) -> None:
         super().__init__()
         d = config.dim_model
-        self.attention = nn.MultiheadAttention(d, config.n_heads, dropout=config.dropout, batch_first=True)
-        self.cross_attention = nn.MultiheadAttention(d, config.n_heads, dropout=config.dropout, batch_first=True)
+        self.attention = Attention(d, config.n_heads, config.dropout)
+        self.cross_attention = Attention(d, config.n_heads, config.dropout)
         self.feed_forward = _feed_forward(config)
         self.norm_attention = nn.LayerNorm(d)
         self.norm_cross_attention = nn.LayerNorm(d)
@@ -83,9 +114,9 @@ class DecoderBlock(nn.Module):
         self.dropout = nn.Dropout(config.dropout)
 
     def forward(self, x: Tensor, memory: Tensor) -> Tensor:
-        attended, _ = self.attention(x, x, x, need_weights=False)
+        attended = self.attention(x, x, x)
         x = self.norm_attention(x + self.dropout(attended))
-        attended, _ = self.cross_attention(x, memory, memory, need_weights=False)
+        attended = self.cross_attention(x, memory, memory)
         x = self.norm_cross_attention(x + self.dropout(attended))
         return self.norm_feed_forward(x + self.dropout(self.feed_forward(x)))
 
@@ -176,7 +207,7 @@ class ACTPolicy(Policy):
         """L1 over unpadded actions (normalized) + ``kl_weight`` * KL(q(z | chunk, state) || N(0, I))."""
         self.check_batch(batch, with_action=True)
         proprio = self._proprioception(batch)
-        target = self.normalizer.normalize("action", batch["action"])
+        target = self.normalize_action(batch["action"], batch["state"])
         is_pad = batch.get("action_is_pad")
         mu, log_var = self._latent(proprio, target, is_pad)
         z = mu + (0.5 * log_var).exp() * torch.randn_like(mu)
@@ -195,7 +226,7 @@ class ACTPolicy(Policy):
         b = self.check_batch(obs, with_action=False)
         proprio = self._proprioception(obs)
         z = torch.zeros(b, self.config.latent_dim, device=proprio.device, dtype=proprio.dtype)
-        return self.normalizer.unnormalize("action", self._decode(obs, proprio, z))
+        return self.unnormalize_action(self._decode(obs, proprio, z), obs["state"])
 
     def reset(self) -> None:
         super().reset()
@@ -210,7 +241,8 @@ class ACTPolicy(Policy):
         if coeff is None:
             return super().select_action(obs, generator)
         self._remember(obs)
-        chunk = self.predict_chunk(self._history_batch())[0]  # (T_p, D_a)
+        chunk = self.predict_chunk(self.history_batch())[0]  # (T_p, D_a)
+        self.chunks_predicted += 1
         ones = torch.ones(chunk.shape[0], device=chunk.device)
         if self._ensemble is None:
             mean, weight_sum, count = chunk, ones.clone(), ones.clone()

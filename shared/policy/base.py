@@ -31,6 +31,7 @@ import torch
 from torch import Tensor, nn
 
 from doorpass.errors import ConfigError, DoorpassError
+from doorpass.layout import position_action_pairs
 from doorpass.policy.config import PolicyConfig
 from doorpass.policy.encoders import ImageBackbone
 from doorpass.policy.normalize import DatasetStats, Normalizer
@@ -68,6 +69,8 @@ class Policy(nn.Module, ABC):
         self.normalizer = Normalizer(stats, dims, config.normalization)
         self._history: deque[Batch] = deque(maxlen=config.n_obs_steps)
         self._actions: deque[Tensor] = deque()
+        self.chunks_predicted = 0
+        """Chunks :meth:`select_action` has predicted since the policy was made (for latency accounting)."""
 
     @property
     def name(self) -> str:
@@ -85,6 +88,23 @@ class Policy(nn.Module, ABC):
         ``generator`` draws any sampling noise (diffusion), so equal generators give equal chunks.
         """
 
+    def normalize_action(self, action: Tensor, state: Tensor) -> Tensor:
+        """(B, T_p, D_a) real actions -> the normalized targets the model learns; ``state`` (B, T_o,
+        D_s) gives the current measured positions when ``config.relative_positions``."""
+        return self.normalizer.normalize("action", action - self._position_offset(state))
+
+    def unnormalize_action(self, normalized: Tensor, state: Tensor) -> Tensor:
+        """Inverse of :meth:`normalize_action`: (B, T_p, D_a) real, absolute actions."""
+        return self.normalizer.unnormalize("action", normalized) + self._position_offset(state)
+
+    def _position_offset(self, state: Tensor) -> Tensor:
+        """(B, 1, D_a): the current measured lift and joint positions where actions are relative, else 0."""
+        offset = torch.zeros(state.shape[0], 1, self.config.action_dim, device=state.device, dtype=state.dtype)
+        if self.config.relative_positions:
+            action_index, state_index = position_action_pairs()
+            offset[:, 0, list(action_index)] = state[:, -1, list(state_index)]
+        return offset
+
     def reset(self) -> None:
         """Forget the observation history and queued actions (call at the start of each episode)."""
         self._history.clear()
@@ -100,7 +120,8 @@ class Policy(nn.Module, ABC):
         """
         self._remember(obs)
         if not self._actions:
-            chunk = self.predict_chunk(self._history_batch(), generator)
+            chunk = self.predict_chunk(self.history_batch(), generator)
+            self.chunks_predicted += 1
             start = self.config.current_index
             self._actions.extend(chunk[0, start : start + self.config.n_action_steps])
         return self._actions.popleft()
@@ -173,8 +194,9 @@ class Policy(nn.Module, ABC):
         else:
             self._history.append(obs)
 
-    def _history_batch(self) -> dict[str, Any]:
-        """The remembered observations as a B = 1 observation batch."""
+    def history_batch(self) -> dict[str, Any]:
+        """The remembered observations (the last T_o given to :meth:`select_action`, the first one
+        repeated at an episode's start) as a B = 1 observation batch on the policy's device."""
         steps = list(self._history)
         device = self.normalizer.state_offset.device
         batch: dict[str, Any] = {

@@ -68,6 +68,11 @@ class PolicyConfig:
     """(H, W) pixels of the stored frames the policy accepts."""
     use_privileged: bool = False
     """Also condition on the simulator's privileged state (door, handle): the ``state`` preset."""
+    relative_positions: bool = False
+    """Predict the lift and arm joint targets as offsets from their measured positions at the
+    current step (T_o - 1), so the normalized range of a target is that of its chunk's motion, not
+    of the whole workspace: the same normalized error is a much smaller error in radians. Base
+    velocities and grippers stay absolute. Callers still pass and get absolute actions."""
     normalization: Literal["min_max", "mean_std"] = "min_max"
     """How state, privileged state and action are normalized from the dataset statistics:
     ``min_max`` maps [min, max] to [-1, 1]; ``mean_std`` subtracts the mean, divides by the std."""

@@ -62,7 +62,7 @@ class DiffusionPolicy(Policy):
         U-Net's prediction, over the chunk (unpadded steps only when ``mask_padded_actions``)."""
         b = self.check_batch(batch, with_action=True)
         cond = self.encode_observations(batch)
-        clean = self.normalizer.normalize("action", batch["action"])
+        clean = self.normalize_action(batch["action"], batch["state"])
         noise = torch.randn_like(clean)
         k = torch.randint(0, self.schedule.num_steps, (b,), device=clean.device)
         prediction = self.noise_net(self.schedule.add_noise(clean, noise, k), k, cond)
@@ -82,12 +82,13 @@ class DiffusionPolicy(Policy):
         b = self.check_batch(obs, with_action=False)
         cond = self.encode_observations(obs)
         c = self.config
-        sample = torch.randn(
-            (b, c.horizon, c.action_dim), generator=generator, device=cond.device, dtype=cond.dtype
-        )
+        # Drawn where the generator lives (a CPU generator may drive a policy on a GPU).
+        noise_device = generator.device if generator is not None else cond.device
+        sample = torch.randn((b, c.horizon, c.action_dim), generator=generator, device=noise_device)
+        sample = sample.to(cond.device, cond.dtype)
         steps = self.schedule.ddim_steps(num_inference_steps or c.num_inference_steps)
         for k, k_prev in zip(steps, steps[1:] + [-1]):
             k_batch = torch.full((b,), k, device=cond.device, dtype=torch.long)
             prediction = self.noise_net(sample, k_batch, cond)
             sample = self.schedule.ddim_step(sample, prediction, k, k_prev, c.prediction_type, c.clip_sample)
-        return self.normalizer.unnormalize("action", sample)
+        return self.unnormalize_action(sample, obs["state"])

@@ -27,7 +27,11 @@ class PretrainedWeightsError(DoorpassError):
 
 class FramePreprocess(nn.Module):
     """(N, 3, H, W) uint8 -> (N, 3, h, w) float: resize, random crop (training) or centre crop (eval),
-    then ImageNet mean/std normalization."""
+    then ImageNet mean/std normalization.
+
+    In training, each run of ``frames_per_crop`` consecutive frames (the T_o frames of one camera in
+    one window) shares one crop offset, as the reference implementations crop a window.
+    """
 
     def __init__(self, config: EncoderConfig) -> None:
         super().__init__()
@@ -36,12 +40,12 @@ class FramePreprocess(nn.Module):
         self.register_buffer("mean", torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
-    def forward(self, frames: Tensor) -> Tensor:
+    def forward(self, frames: Tensor, frames_per_crop: int = 1) -> Tensor:
         x = frames.float() / 255.0
         if self.resize_shape is not None and tuple(x.shape[-2:]) != tuple(self.resize_shape):
             x = F.interpolate(x, size=self.resize_shape, mode="bilinear", align_corners=False, antialias=True)
         if self.crop_shape is not None:
-            x = self._random_crop(x) if self.training else self._centre_crop(x)
+            x = self._random_crop(x, frames_per_crop) if self.training else self._centre_crop(x)
         return (x - self.mean) / self.std
 
     def _centre_crop(self, x: Tensor) -> Tensor:
@@ -50,12 +54,13 @@ class FramePreprocess(nn.Module):
         left = (x.shape[-1] - w) // 2
         return x[..., top : top + h, left : left + w]
 
-    def _random_crop(self, x: Tensor) -> Tensor:
-        """An independent crop offset per frame."""
+    def _random_crop(self, x: Tensor, frames_per_crop: int) -> Tensor:
+        """One random crop offset per run of ``frames_per_crop`` frames."""
         n, _, height, width = x.shape
         h, w = self.crop_shape
-        top = torch.randint(0, height - h + 1, (n,), device=x.device)
-        left = torch.randint(0, width - w + 1, (n,), device=x.device)
+        offsets = n // frames_per_crop
+        top = torch.randint(0, height - h + 1, (offsets,), device=x.device).repeat_interleave(frames_per_crop)
+        left = torch.randint(0, width - w + 1, (offsets,), device=x.device).repeat_interleave(frames_per_crop)
         rows = (top[:, None] + torch.arange(h, device=x.device))[:, :, None]  # (N, h, 1)
         cols = (left[:, None] + torch.arange(w, device=x.device))[:, None, :]  # (N, 1, w)
         frame = torch.arange(n, device=x.device)[:, None, None]
@@ -140,8 +145,9 @@ class ImageBackbone(nn.Module):
         else:
             self.trunk = convnet_trunk(config)
 
-    def forward(self, frames: Tensor) -> Tensor:
-        return self.trunk(self.preprocess(frames))
+    def forward(self, frames: Tensor, frames_per_crop: int = 1) -> Tensor:
+        """``frames_per_crop``: consecutive frames sharing one training crop (:class:`FramePreprocess`)."""
+        return self.trunk(self.preprocess(frames, frames_per_crop))
 
     def load_pretrained(self, path: str) -> None:
         """Fill the ResNet-18 trunk from a local torchvision-format file."""
@@ -172,8 +178,8 @@ class CameraEncoder(nn.Module):
         self.project = nn.Linear(pooled, config.feature_dim) if config.feature_dim is not None else nn.Identity()
         self.feature_dim = config.feature_dim if config.feature_dim is not None else pooled
 
-    def forward(self, frames: Tensor) -> Tensor:
-        maps = self.backbone(frames)
+    def forward(self, frames: Tensor, frames_per_crop: int = 1) -> Tensor:
+        maps = self.backbone(frames, frames_per_crop)
         pooled = maps.mean(dim=(2, 3)) if self.pool_globally else maps.flatten(1)
         return self.project(pooled)
 
@@ -197,5 +203,5 @@ class ObservationEncoder(nn.Module):
         features = []
         for camera in self.cameras:
             encoder = self.encoders["shared" if self.shared else camera]
-            features.append(encoder(images[camera].flatten(0, 1)).view(b, t, -1))
+            features.append(encoder(images[camera].flatten(0, 1), frames_per_crop=t).view(b, t, -1))
         return torch.cat(features, dim=-1)

@@ -2,9 +2,10 @@
 
 :func:`add_lora` wraps every ``Conv1d``, ``Conv2d`` and ``Linear`` under the policy's
 ``lora_scopes`` (the diffusion U-Net and image encoders; ACT's encoders and transformer) and freezes
-everything else; :func:`merge_lora` folds the adapters into plain layers for export. PEFT cannot
-wrap ``ConvTranspose1d`` (the U-Net's upsampling stays frozen) nor the output projection that
-``nn.MultiheadAttention`` calls directly.
+everything else; :func:`merge_lora` folds the adapters into plain layers for export. ACT's attention
+projections are plain ``Linear`` layers (:class:`doorpass.policy.act.Attention`), so they are
+adapted too; PEFT cannot wrap ``ConvTranspose1d`` (the U-Net's upsampling stays frozen). PEFT
+adapts ``Conv1d`` from release 0.15 on (the project's lower bound).
 """
 
 from __future__ import annotations
@@ -46,16 +47,10 @@ class LoraSettings:
 def lora_targets(policy: Policy) -> list[str]:
     """Full names of the layers :func:`add_lora` wraps."""
     scopes = policy.lora_scopes
-    attention_parts = {
-        f"{name}.{child}" for name, module in policy.named_modules() if isinstance(module, nn.MultiheadAttention)
-        for child, _ in module.named_children()
-    }
     return [
         name
         for name, module in policy.named_modules()
-        if isinstance(module, _WRAPPABLE)
-        and any(name == scope or name.startswith(f"{scope}.") for scope in scopes)
-        and name not in attention_parts
+        if isinstance(module, _WRAPPABLE) and any(name == scope or name.startswith(f"{scope}.") for scope in scopes)
     ]
 
 

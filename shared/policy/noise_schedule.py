@@ -40,7 +40,8 @@ class NoiseSchedule(nn.Module):
         super().__init__()
         betas = cosine_betas(num_steps) if kind == "cosine" else linear_betas(num_steps)
         self.num_steps = num_steps
-        self.register_buffer("alpha_bar", torch.cumprod(1 - betas, 0).float(), persistent=False)
+        # float32 throughout, as diffusers' schedulers compute it: samplers agree to rounding.
+        self.register_buffer("alpha_bar", torch.cumprod(1 - betas.float(), 0), persistent=False)
 
     def add_noise(self, clean: Tensor, noise: Tensor, k: Tensor) -> Tensor:
         """A^k = sqrt(alpha_bar_k) A^0 + sqrt(1 - alpha_bar_k) eps; (B, T, D) tensors, (B,) steps."""
@@ -48,28 +49,31 @@ class NoiseSchedule(nn.Module):
         return a.sqrt() * clean + (1 - a).sqrt() * noise
 
     def ddim_steps(self, count: int) -> list[int]:
-        """``count`` steps spread evenly over [0, K) from step 0, in denoising (descending) order
-        (K = 100, count = 10: 90, 80, ..., 0), the spacing diffusion_policy's DDIM sampling used; it
-        skips the last steps of the cosine schedule, where alpha_bar is nearly 0 and the predicted
-        clean chunk is ill-conditioned."""
+        """``count`` steps ``K // count`` apart from step 0, in denoising (descending) order (K = 100,
+        count = 10: 90, 80, ..., 0; count = 30: 87, 84, ..., 0): diffusers' "leading" spacing, which
+        diffusion_policy's DDIM sampling used. It skips the last steps of the cosine schedule, where
+        alpha_bar is nearly 0 and the predicted clean chunk is ill-conditioned."""
         if not 1 <= count <= self.num_steps:
             raise ConfigError(f"DDIM steps must be in [1, K = {self.num_steps}], got {count}")
-        return sorted({(i * self.num_steps) // count for i in range(count)}, reverse=True)
+        return [i * (self.num_steps // count) for i in reversed(range(count))]
 
     def ddim_step(self, sample: Tensor, prediction: Tensor, k: int, k_prev: int, predicts: str, clip: bool) -> Tensor:
         """One deterministic DDIM update (eta = 0) from step ``k`` to ``k_prev`` (-1: the clean end).
 
         ``prediction`` is the model's estimate of the noise (``predicts="epsilon"``) or of the clean
         sample (``"sample"``). The clean estimate is clipped to [-1, 1] when ``clip`` (normalized
-        actions live there) and the noise estimate made consistent with it.
+        actions live there); the noise estimate is taken before clipping, as diffusers'
+        ``DDIMScheduler.step`` does by default (``use_clipped_model_output=False``), which
+        diffusion_policy samples with.
         """
         a = self.alpha_bar[k]
         a_prev = self.alpha_bar[k_prev] if k_prev >= 0 else torch.ones_like(a)
         if predicts == "epsilon":
+            noise = prediction
             clean = (sample - (1 - a).sqrt() * prediction) / a.sqrt()
         else:
             clean = prediction
+            noise = (sample - a.sqrt() * clean) / (1 - a).sqrt()
         if clip:
             clean = clean.clamp(-1, 1)
-        noise = (sample - a.sqrt() * clean) / (1 - a).sqrt()
         return a_prev.sqrt() * clean + (1 - a_prev).sqrt() * noise

@@ -1,7 +1,7 @@
 """Gymnasium environment ``doorpass/DoorPass-v0``: open the pull door and drive through.
 
-Observation: a dict with one (H, W, 3) uint8 image per camera (``head``, ``left_wrist``,
-``right_wrist``) and ``state`` (20,) float32 in ``STATE_NAMES`` order. Action: (17,) in
+Observation: a dict with one (H, W, 3) uint8 image per rendered camera (``head``, ``left_wrist``,
+``right_wrist`` unless ``cameras`` names fewer) and ``state`` (20,) float32 in ``STATE_NAMES`` order. Action: (17,) in
 ``ACTION_NAMES`` order, clamped to ``action_space``. Reward: 1 on the step the base has passed
 through the doorway, else 0. The episode terminates on success, on a breaking collision or on an
 unstable simulation, and is truncated at the time limit.
@@ -28,6 +28,8 @@ class DoorPassEnv(gym.Env):
         scenario: ``nominal``, ``disturbance`` or ``unseen_colors``.
         overrides: ``key.sub=value`` overrides of the preset.
         config: a ready :class:`SimConfig` (then ``preset`` is only its label, ``env.preset``).
+        cameras: the cameras rendered into observations (default all three); a state-only
+            policy needs none, and each camera left out saves its render every step.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -39,7 +41,11 @@ class DoorPassEnv(gym.Env):
         overrides: tuple[str, ...] | list[str] = (),
         config: SimConfig | None = None,
         render_mode: str | None = None,
+        cameras: tuple[str, ...] = CAMERAS,
     ):
+        unknown = [c for c in cameras if c not in CAMERAS]
+        if unknown:
+            raise ValueError(f"unknown camera {unknown[0]!r} (known: {', '.join(CAMERAS)})")
         if scenario not in SCENARIOS:
             raise ValueError(f"scenario must be one of {SCENARIOS}, got {scenario!r}")
         if render_mode not in (None, "rgb_array"):
@@ -48,11 +54,12 @@ class DoorPassEnv(gym.Env):
         self.scenario = scenario
         self.config = config if config is not None else load_sim_config(preset, overrides)
         self.render_mode = render_mode
+        self.cameras = tuple(cameras)
         self.world = DoorWorld(self.config)
         self.metadata = {**self.metadata, "render_fps": self.config.control.control_hz}
         h, w = self.config.images.height, self.config.images.width
         spaces: dict[str, gym.Space] = {
-            camera: gym.spaces.Box(0, 255, (h, w, 3), dtype=np.uint8) for camera in CAMERAS
+            camera: gym.spaces.Box(0, 255, (h, w, 3), dtype=np.uint8) for camera in self.cameras
         }
         spaces["state"] = gym.spaces.Box(-np.inf, np.inf, (len(STATE_NAMES),), dtype=np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
@@ -114,7 +121,7 @@ class DoorPassEnv(gym.Env):
         self.world.close()
 
     def _observe(self) -> dict[str, np.ndarray]:
-        obs = {camera: self.world.render(camera) for camera in CAMERAS}
+        obs = {camera: self.world.render(camera) for camera in self.cameras}
         obs["state"] = self.world.state()
         return obs
 
