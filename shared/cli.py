@@ -17,6 +17,7 @@ from doorpass.errors import DoorpassError
 
 PROVIDERS: tuple[str, ...] = (
     "doorpass.demo",
+    "doorpass.study",
     "doorpass.services.collector.commands",
     "doorpass.services.trainer.commands",
     "doorpass.services.evaluator.commands",

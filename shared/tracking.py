@@ -19,6 +19,9 @@ from pathlib import Path
 
 from doorpass.errors import DoorpassError
 
+EXPERIMENT_DEFAULT = "doorpass-train"
+"""Experiment of training runs (and what the evaluator watches) unless ``$MLFLOW_EXPERIMENT_NAME``
+names another."""
 LAST_CHECKPOINT_TAG = "doorpass.train.last_checkpoint"
 """Artifact path of the newest complete checkpoint, set only after its upload finished."""
 LAST_STEP_TAG = "doorpass.train.last_checkpoint_step"
@@ -60,6 +63,26 @@ def client(tracking_uri: str):
     from mlflow import MlflowClient
 
     return MlflowClient(tracking_uri=tracking_uri, registry_uri=tracking_uri)
+
+
+def experiment_id(tracking_uri: str) -> str:
+    """Id of the training experiment, created on first use.
+
+    With the embedded sqlite default its artifacts go to ``./work/mlartifacts``; a tracking server
+    decides its own artifact store.
+    """
+    name = os.environ.get("MLFLOW_EXPERIMENT_NAME", EXPERIMENT_DEFAULT)
+    mlflow_client = client(tracking_uri)
+    try:
+        experiment = mlflow_client.get_experiment_by_name(name)
+        if experiment is not None:
+            return experiment.experiment_id
+        location = None
+        if tracking_uri.startswith("sqlite:"):
+            location = (Path(tracking_uri.removeprefix("sqlite:///")).parent / "mlartifacts").resolve().as_uri()
+        return mlflow_client.create_experiment(name, artifact_location=location)
+    except Exception as error:  # MLflow raises many types (connection, REST, sqlalchemy)
+        raise TrackingError(f"MLflow at {tracking_uri} failed: {first_line(error)}") from None
 
 
 def checkpoint_artifact(step: int) -> str:

@@ -58,7 +58,7 @@ def test_every_checkpoint_is_scored_at_its_training_step(ray_session, tiny_run, 
     assert run.data.metrics["best_success_rate"] == summary["best_success_rate"]
     assert run.data.tags["doorpass.eval.best_step"] in ("2", "4")
     for step in (2, 4):
-        record = json.loads(run.data.tags[scored_tag("nominal", None, step)])
+        record = json.loads(run.data.tags[scored_tag("nominal", step)])
         assert record["status"] == "done" and record["seed"] == 77 and record["episodes"] == 2
         files = {f.path for f in client.list_artifacts(run_id, f"eval/step_{step:08d}/nominal")}
         assert f"eval/step_{step:08d}/nominal/outcomes.json" in files
@@ -119,6 +119,7 @@ def test_a_denoising_steps_sweep_is_logged_apart_with_its_table_and_plot(ray_ses
         (["--run", "RUN", "--scenario", "upside_down"], "unknown scenario 'upside_down'"),
         (["--run", "EMPTY"], "has no checkpoint yet"),
         (["--run", "BROKEN"], "is not readable JSON"),
+        (["--run", "RUN", "--denoise-steps", "200"], "num_inference_steps (200) must be in [1, num_train_timesteps = 100]"),
     ],
 )
 def test_bad_input_is_one_line_and_changes_nothing(ray_session, tiny_run, broken_runs, capsys, args, message):

@@ -32,7 +32,7 @@ def _serve(tracking_uri: str, cwd: Path, *extra: str) -> subprocess.Popen:
 
 def _records(client: MlflowClient, run_id: str, steps: list[int]) -> dict[int, dict | None]:
     tags = client.get_run(run_id).data.tags
-    return {s: json.loads(tags[scored_tag("nominal", None, s)]) if scored_tag("nominal", None, s) in tags else None
+    return {s: json.loads(tags[scored_tag("nominal", s)]) if scored_tag("nominal", s) in tags else None
             for s in steps}  # fmt: skip
 
 

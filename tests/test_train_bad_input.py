@@ -10,6 +10,7 @@ from doorpass.cli import main
 from doorpass.data import EpisodeStore, StoreShapes
 from doorpass.data.synthetic import synthetic_episode
 from doorpass.services.trainer import tracking
+from doorpass.tracking import EXPERIMENT_DEFAULT
 from train_support import STATE_TINY, VISUAL_TINY, sets, write_store
 
 
@@ -32,7 +33,7 @@ def _fail(capsys, tracking_uri, args):
     assert code == 2
     assert err and err[-1].startswith("error: "), err
     client = MlflowClient(tracking_uri)
-    experiment = client.get_experiment_by_name(tracking.EXPERIMENT_DEFAULT)
+    experiment = client.get_experiment_by_name(EXPERIMENT_DEFAULT)
     (run,) = client.search_runs([experiment.experiment_id], order_by=["attributes.start_time DESC"], max_results=1)
     assert run.info.status == "FAILED"
     assert run.data.tags[tracking.ERROR_TAG] == err[-1].removeprefix("error: ")

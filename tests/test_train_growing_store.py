@@ -13,7 +13,7 @@ from mlflow import MlflowClient
 
 from doorpass.data import EpisodeStore
 from doorpass.data.synthetic import synthetic_episode
-from doorpass.services.trainer import tracking
+from doorpass import tracking
 from train_support import STATE_TINY, sets, write_store
 
 IMAGE = (24, 32)

@@ -14,7 +14,7 @@ import torch
 from mlflow import MlflowClient
 
 from doorpass.policy.checkpoint import load_tensors
-from doorpass.services.trainer import tracking
+from doorpass import tracking
 from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
 
 STEPS = 150

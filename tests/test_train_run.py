@@ -13,7 +13,7 @@ from mlflow import MlflowClient
 
 from doorpass.cli import main
 from doorpass.data import EpisodeStore
-from doorpass.services.trainer import tracking
+from doorpass import tracking
 from train_support import sets, write_store
 
 STEPS = 150

@@ -18,7 +18,7 @@ from typing import Any
 
 from doorpass.errors import DoorpassError
 from doorpass.layout import CAMERAS, STATE_NAMES
-from doorpass.services.evaluator.records import EvaluationRecorder, figures
+from doorpass.services.evaluator.records import EvaluationRecorder, evaluation_key, figures
 from doorpass.services.evaluator.sources import (
     Checkpoint,
     EvaluationError,
@@ -44,6 +44,11 @@ class EpisodePlan:
     workers: int
     videos: bool
     overrides: tuple[str, ...] = ()
+
+    @property
+    def key(self) -> str:
+        """What names this evaluation's records (:func:`.records.evaluation_key`)."""
+        return evaluation_key(self.preset, self.scenario, self.denoise_steps)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -78,14 +83,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 for plan in plans:
                     outcomes, videos = run_episodes(checkpoint, plan)
                     if recorder is not None and checkpoint.step is not None:
-                        result = recorder.record(
-                            checkpoint.step, plan.scenario, plan.denoise_steps, plan.seed, outcomes, videos
-                        )
+                        result = recorder.record(checkpoint.step, plan.key, plan.seed, outcomes, videos)
                     else:
                         result = figures(outcomes)
                     rows.append({"checkpoint": checkpoint.label, "step": checkpoint.step, "denoise_steps": plan.denoise_steps, **result})
                 if len(plans) > 1 and recorder is not None and checkpoint.step is not None:
-                    recorder.record_sweep(checkpoint.step, args.scenario, rows)
+                    recorder.record_sweep(checkpoint.step, evaluation_key(args.preset, args.scenario, None), rows)
                 results.extend(rows)
     return _summary(results, plans[0], run_id, args.model, tracking_uri, time.perf_counter() - started)
 
@@ -98,25 +101,31 @@ def _checkpoints(
         checkpoint, source_run = fetch_model(tracking_uri, args.model, scratch)
         if source_run is not None:
             check_seed_disjoint(get_run(tracking_uri, source_run), seed)
-        check_policy_fits(checkpoint, args.preset, tuple(args.overrides))
+        check_policy_fits(checkpoint, args.preset, tuple(args.overrides), args.denoise_steps)
         return [checkpoint], None
     run = get_run(tracking_uri, args.run)
     check_seed_disjoint(run, seed)
     steps = select_steps(run, complete_steps(tracking_uri, run), args.checkpoint)
     checkpoints = [fetch_run_checkpoint(tracking_uri, args.run, step, scratch) for step in steps]
     for checkpoint in checkpoints:
-        check_policy_fits(checkpoint, args.preset, tuple(args.overrides))
+        check_policy_fits(checkpoint, args.preset, tuple(args.overrides), args.denoise_steps)
     return checkpoints, args.run
 
 
-def check_policy_fits(checkpoint: Checkpoint, preset: str, overrides: tuple[str, ...]) -> None:
-    """Refuse a checkpoint that does not load, or whose cameras and image size the preset lacks."""
+def check_policy_fits(
+    checkpoint: Checkpoint, preset: str, overrides: tuple[str, ...], denoise_steps: list[int] | None = None
+) -> None:
+    """Refuse a checkpoint that does not load, whose cameras and image size the preset lacks, or
+    that cannot sample with ``denoise_steps``."""
     from doorpass.policy.checkpoint import CheckpointError, read_policy_info
     from doorpass.runtime.adapter import PolicyFitError, check_fits
+    from doorpass.runtime.loading import inference_config
     from doorpass.sim.config import load_sim_config
 
     try:
         info = read_policy_info(checkpoint.folder)
+        for steps in denoise_steps or [None]:
+            inference_config(checkpoint.folder, steps)
     except CheckpointError as error:
         raise EvaluationError(f"{checkpoint.label}: {error}") from None
     images = load_sim_config(preset, overrides).images

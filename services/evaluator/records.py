@@ -1,16 +1,18 @@
 """What an evaluation writes to MLflow, and the figures it computes from its episodes.
 
-Per (checkpoint, scenario), on the training run at the checkpoint's training step:
+Per (checkpoint, evaluation), on the training run at the checkpoint's training step, where the
+evaluation's key (:func:`evaluation_key`) is its scenario (``nominal``), prefixed by a sim preset
+other than ``paper`` (``wide-nominal``) and followed by overridden denoising steps
+(``nominal/ddim_10``):
 
-* metrics ``eval/<scenario>/<name>`` (``eval/<scenario>/ddim_<K>/<name>`` when the denoising steps
-  were overridden): ``success_rate``, ``handle_turned_rate``, ``unlatched_rate``,
+* metrics ``eval/<key>/<name>``: ``success_rate``, ``handle_turned_rate``, ``unlatched_rate``,
   ``mean_max_door_angle`` (rad), ``mean_time_to_pass_s`` (successes only), ``breaking_collisions``,
   ``chunk_latency_p50_ms``, ``chunk_latency_p99_ms``, ``episodes``;
-* artifacts under ``eval/step_<N>/<scenario>[/ddim_<K>]/``: ``outcomes.json`` (every episode) and,
+* artifacts under ``eval/step_<N>/<key>/``: ``outcomes.json`` (every episode) and,
   with videos, ``success.mp4`` and ``failure.mp4``;
 * the tag :func:`scored_tag` holding a JSON record ``{"status": "done" | "error" | "claimed", ...}``:
   what has been scored lives in MLflow, so any evaluator, anywhere, sees it;
-* over the ``nominal`` scenario at the checkpoint's own denoising steps: metrics
+* over the ``paper`` preset's ``nominal`` scenario at the checkpoint's own denoising steps: metrics
   ``best_success_rate`` and ``best_success_step`` and the tag ``doorpass.eval.best_step``.
 """
 
@@ -30,21 +32,23 @@ import numpy as np
 from doorpass.services.evaluator.sources import BEST_STEP_TAG
 from doorpass.tracking import TrackingError, client, first_line
 
-PRIMARY_SCENARIO = "nominal"
-"""The scenario whose success rate picks a run's best checkpoint."""
+PRIMARY = "nominal"
+"""The evaluation key whose success rate picks a run's best checkpoint (paper preset, nominal)."""
 
 
-def metric_prefix(scenario: str, denoise_steps: int | None) -> str:
-    return f"eval/{scenario}" + (f"/ddim_{denoise_steps}" if denoise_steps else "")
+def evaluation_key(preset: str, scenario: str, denoise_steps: int | None) -> str:
+    """``nominal``, ``wide-nominal``, ``nominal/ddim_10``: what names an evaluation's records."""
+    key = scenario if preset == "paper" else f"{preset}-{scenario}"
+    return key + (f"/ddim_{denoise_steps}" if denoise_steps else "")
 
 
-def scored_tag(scenario: str, denoise_steps: int | None, step: int) -> str:
-    """The run tag recording the evaluation of checkpoint ``step`` in ``scenario``."""
-    return f"doorpass.eval.{scenario}" + (f".ddim_{denoise_steps}" if denoise_steps else "") + f".step_{step:08d}"
+def scored_tag(key: str, step: int) -> str:
+    """The run tag recording evaluation ``key`` of checkpoint ``step``."""
+    return f"doorpass.eval.{key.replace('/', '.')}.step_{step:08d}"
 
 
-def artifact_dir(scenario: str, denoise_steps: int | None, step: int) -> str:
-    return f"eval/step_{step:08d}/{scenario}" + (f"/ddim_{denoise_steps}" if denoise_steps else "")
+def artifact_dir(key: str, step: int) -> str:
+    return f"eval/step_{step:08d}/{key}"
 
 
 def figures(outcomes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -89,42 +93,41 @@ class EvaluationRecorder:
     def record(
         self,
         step: int,
-        scenario: str,
-        denoise_steps: int | None,
+        key: str,
         seed: int,
         outcomes: Sequence[Mapping[str, Any]],
         videos: Mapping[str, bytes],
     ) -> dict[str, Any]:
-        """Log one checkpoint's evaluation at training step ``step``; returns its figures."""
+        """Log evaluation ``key`` of the checkpoint of training step ``step``; returns its figures."""
         from mlflow.entities import Metric
 
         result = figures(outcomes)
-        prefix = metric_prefix(scenario, denoise_steps)
+        prefix = f"eval/{key}"
         now = int(time.time() * 1000)
         metrics = [
             Metric(f"{prefix}/{name}", float(value), now, step)
             for name, value in result.items()
             if isinstance(value, (int, float)) and value is not None and math.isfinite(value)
         ]
-        folder = artifact_dir(scenario, denoise_steps, step)
+        folder = artifact_dir(key, step)
         with tempfile.TemporaryDirectory(prefix="doorpass-eval-") as scratch:
             root = Path(scratch)
             (root / "outcomes.json").write_text(
-                json.dumps({"seed": seed, "scenario": scenario, "figures": result, "episodes": list(outcomes)}, indent=1)
+                json.dumps({"seed": seed, "evaluation": key, "figures": result, "episodes": list(outcomes)}, indent=1)
             )
             for name, data in videos.items():
                 (root / f"{name}.mp4").write_bytes(data)
             self._call(lambda: self._client.log_batch(self.run_id, metrics=metrics))
             self._call(lambda: self._client.log_artifacts(self.run_id, scratch, folder))
         self.set_tag(
-            scored_tag(scenario, denoise_steps, step),
+            scored_tag(key, step),
             {"status": "done", "episodes": result["episodes"], "seed": seed, "success_rate": result["success_rate"]},
         )
-        if scenario == PRIMARY_SCENARIO and denoise_steps is None:
+        if key == PRIMARY:
             self.update_best()
         return result
 
-    def record_sweep(self, step: int, scenario: str, rows: Sequence[Mapping[str, Any]]) -> None:
+    def record_sweep(self, step: int, key: str, rows: Sequence[Mapping[str, Any]]) -> None:
         """Log a denoising-steps sweep of checkpoint ``step``: ``denoise_sweep.json`` (a table MLflow's
         UI shows) and ``denoise_sweep.png`` (success rate and chunk latency against the steps)."""
         import matplotlib
@@ -145,7 +148,7 @@ class EvaluationRecorder:
                 for r in rows
             ]
         ).sort_values("denoise_steps")
-        folder = f"eval/step_{step:08d}/{scenario}"
+        folder = artifact_dir(key, step)
         figure, success_axis = plt.subplots(figsize=(5, 3.2), dpi=120)
         success_axis.plot(table["denoise_steps"], table["success_rate"], "o-", color="tab:blue")
         success_axis.set_xlabel("DDIM denoising steps at inference")
@@ -154,7 +157,7 @@ class EvaluationRecorder:
         latency_axis = success_axis.twinx()
         latency_axis.plot(table["denoise_steps"], table["chunk_latency_p50_ms"], "s--", color="tab:red")
         latency_axis.set_ylabel("chunk latency p50, ms", color="tab:red")
-        success_axis.set_title(f"step {step}, {scenario}, {int(table['episodes'].iloc[0])} episodes each")
+        success_axis.set_title(f"step {step}, {key}, {int(table['episodes'].iloc[0])} episodes each")
         figure.tight_layout()
         self._call(lambda: self._client.log_table(self.run_id, data=table, artifact_file=f"{folder}/denoise_sweep.json"))
         self._call(lambda: self._client.log_figure(self.run_id, figure, f"{folder}/denoise_sweep.png"))
@@ -165,7 +168,7 @@ class EvaluationRecorder:
         from mlflow.entities import Metric, RunTag
 
         history = self._call(
-            lambda: self._client.get_metric_history(self.run_id, f"eval/{PRIMARY_SCENARIO}/success_rate")
+            lambda: self._client.get_metric_history(self.run_id, f"eval/{PRIMARY}/success_rate")
         )
         if not history:
             return None

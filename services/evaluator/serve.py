@@ -27,7 +27,7 @@ from typing import Any
 
 from doorpass.errors import DoorpassError
 from doorpass.services.evaluator.evaluate import EpisodePlan, EvaluationStopped, check_policy_fits, run_episodes
-from doorpass.services.evaluator.records import EvaluationRecorder, scored_tag
+from doorpass.services.evaluator.records import EvaluationRecorder, evaluation_key, scored_tag
 from doorpass.services.evaluator.sources import (
     EvaluationError,
     check_seed_disjoint,
@@ -36,10 +36,8 @@ from doorpass.services.evaluator.sources import (
     get_run,
 )
 from doorpass.sim.config import SCENARIOS
-from doorpass.tracking import TrackingError, client, first_line, resolve_tracking_uri
+from doorpass.tracking import EXPERIMENT_DEFAULT, TrackingError, client, first_line, resolve_tracking_uri
 
-EXPERIMENT_DEFAULT = "doorpass-train"
-"""The trainer's experiment, watched unless ``--experiment`` or ``$MLFLOW_EXPERIMENT_NAME`` names another."""
 CLAIM_EXPIRY_S = 6 * 3600.0
 """A claim older than this is taken to belong to an evaluator that died, and is taken over."""
 
@@ -62,7 +60,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     started = time.perf_counter()
     with ray_cluster(cluster_address(args.ray_address), num_cpus=args.workers):
         while not stop.is_set():
-            for run_id, step, scenario in waiting(tracking_uri, experiment, args.scenarios):
+            for run_id, step, scenario in waiting(tracking_uri, experiment, args.preset, args.scenarios):
                 if stop.is_set():
                     break
                 plan = EpisodePlan(
@@ -88,7 +86,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def waiting(tracking_uri: str, experiment: str, scenarios: list[str]) -> Iterator[tuple[str, int, str]]:
+def waiting(tracking_uri: str, experiment: str, preset: str, scenarios: list[str]) -> Iterator[tuple[str, int, str]]:
     """(run id, step, scenario) of every complete checkpoint in ``experiment`` not yet scored (or
     whose claim expired), oldest run and step first."""
     mlflow_client = client(tracking_uri)
@@ -101,7 +99,7 @@ def waiting(tracking_uri: str, experiment: str, scenarios: list[str]) -> Iterato
     for run in runs:
         for step in complete_steps(tracking_uri, run):
             for scenario in scenarios:
-                text = run.data.tags.get(scored_tag(scenario, None, step))
+                text = run.data.tags.get(scored_tag(evaluation_key(preset, scenario, None), step))
                 if text is None or _claim_expired(json.loads(text), now):
                     yield run.info.run_id, step, scenario
 
@@ -114,7 +112,7 @@ def _claim_expired(record: dict[str, Any], now: float) -> bool:
 def score_once(tracking_uri: str, run_id: str, step: int, plan: EpisodePlan, me: str, stop: threading.Event) -> dict[str, Any]:
     """Claim, score and record one (checkpoint, scenario); ``{"status": scored | errors | released | skipped, ...}``."""
     recorder = EvaluationRecorder(tracking_uri, run_id)
-    tag = scored_tag(plan.scenario, None, step)
+    tag = scored_tag(plan.key, step)
     current = recorder.tag(tag)
     if current is not None and not _claim_expired(current, time.time()):
         return {"status": "skipped"}
@@ -136,6 +134,6 @@ def score_once(tracking_uri: str, run_id: str, step: int, plan: EpisodePlan, me:
         recorder.set_tag(tag, {"status": "error", "error": str(error), "at": time.time()})
         print(f"evaluator: {label} could not be scored: {error}", file=sys.stderr)
         return {"status": "errors", "error": str(error)}
-    result = recorder.record(step, plan.scenario, None, plan.seed, outcomes, videos)
+    result = recorder.record(step, plan.key, plan.seed, outcomes, videos)
     print(f"evaluator: {label}: {result['successes']}/{result['episodes']} passed", file=sys.stderr)
     return {"status": "scored", **result}

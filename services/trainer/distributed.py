@@ -18,7 +18,7 @@ from typing import Any
 from doorpass.cluster import cluster_address, ray_cluster
 from doorpass.config import config_from_mapping
 from doorpass.errors import DoorpassError
-from doorpass.services.trainer import tracking
+from doorpass import tracking
 from doorpass.services.trainer.config import TrainConfig
 from doorpass.services.trainer.loop import Progress, TrainJob
 

@@ -32,7 +32,7 @@ from doorpass.services.trainer.config import TrainConfig, resolve_policy_config
 from doorpass.services.trainer.data import EpisodeSet, batches, dataset_tags, select_episodes, training_windows
 from doorpass.services.trainer.optim import build_optimizer, build_scheduler
 from doorpass.services.trainer.state import TrainingState, load_state, save_state
-from doorpass.tracking import checkpoint_artifact
+from doorpass.tracking import checkpoint_artifact, download_artifacts
 
 
 class TrainingDiverged(DoorpassError):
@@ -239,7 +239,7 @@ def _prepare(job: TrainJob, config: TrainConfig, rank: int, device: torch.device
     torch.manual_seed(config.seed)  # the same initial weights on every rank
     resume = None
     if job.resume_checkpoint is not None:
-        resume = tracking.download_artifacts(job.tracking_uri, job.run_id, job.resume_checkpoint, work / "resume")
+        resume = download_artifacts(job.tracking_uri, job.run_id, job.resume_checkpoint, work / "resume")
         policy, ema_weights, ema_step = checkpoints.resumed_policy(resume, policy_config)
     else:
         stats = stats_from_json(job.stats)

@@ -12,50 +12,17 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from doorpass.tracking import (
-    LAST_CHECKPOINT_TAG,
-    LAST_STEP_TAG,
-    TrackingError,
-    client,
-    download_artifacts,
-    first_line,
-    resolve_tracking_uri,
-    work_dir,
-)
-
-EXPERIMENT_DEFAULT = "doorpass-train"
-"""Experiment of training runs unless ``$MLFLOW_EXPERIMENT_NAME`` names another."""
+from doorpass.tracking import LAST_CHECKPOINT_TAG, LAST_STEP_TAG, TrackingError, client, experiment_id, first_line
 
 IDENTITY_TAG = "doorpass.train.identity"
 ERROR_TAG = "doorpass.train.error"
 MAX_PARAM_LENGTH = 6000
 """MLflow's limit on a param value (characters)."""
-
-
-def experiment_id(tracking_uri: str) -> str:
-    """Id of the training experiment, created on first use.
-
-    With the embedded sqlite default its artifacts go to ``./work/mlartifacts``; a tracking server
-    decides its own artifact store.
-    """
-    name = os.environ.get("MLFLOW_EXPERIMENT_NAME", EXPERIMENT_DEFAULT)
-    mlflow_client = client(tracking_uri)
-    try:
-        experiment = mlflow_client.get_experiment_by_name(name)
-        if experiment is not None:
-            return experiment.experiment_id
-        location = None
-        if tracking_uri.startswith("sqlite:"):
-            location = (Path(tracking_uri.removeprefix("sqlite:///")).parent / "mlartifacts").resolve().as_uri()
-        return mlflow_client.create_experiment(name, artifact_location=location)
-    except Exception as error:  # MLflow raises many types (connection, REST, sqlalchemy)
-        raise TrackingError(f"MLflow at {tracking_uri} failed: {first_line(error)}") from None
 
 
 def identity(parts: Mapping[str, Any]) -> str:

@@ -16,6 +16,7 @@ from doorpass.config import config_to_dict
 from doorpass.errors import DoorpassError
 from doorpass.policy.normalize import stats_to_json
 from doorpass.services.trainer import tracking
+from doorpass.tracking import LAST_CHECKPOINT_TAG, resolve_tracking_uri, work_dir
 from doorpass.services.trainer.config import load_train_config, resolve_policy_config
 from doorpass.services.trainer.data import (
     EpisodeSet,
@@ -33,7 +34,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise ArgumentError("doorpass train: --lora-rank needs --init-from (the model whose adapters to train)")
     config = load_train_config(args.config, [*_flag_overrides(args), *args.overrides])
     policy_config = resolve_policy_config(config)
-    tracking_uri = tracking.resolve_tracking_uri(args.tracking_uri)
+    tracking_uri = resolve_tracking_uri(args.tracking_uri)
     store = str(Path(args.store).resolve())
     init_from = args.init_from
     if init_from is not None and Path(init_from).expanduser().exists():
@@ -87,8 +88,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             tracking_uri=tracking_uri,
             run_id=run_id,
             identity=identity,
-            work_dir=str((tracking.work_dir() / "train" / identity).resolve()),
-            resume_checkpoint=run_info.data.tags.get(tracking.LAST_CHECKPOINT_TAG) if resumed else None,
+            work_dir=str((work_dir() / "train" / identity).resolve()),
+            resume_checkpoint=run_info.data.tags.get(LAST_CHECKPOINT_TAG) if resumed else None,
             init_from=init_from,
             lora_rank=args.lora_rank,
         )

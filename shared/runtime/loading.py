@@ -10,6 +10,22 @@ import torch
 from doorpass.errors import ConfigError
 from doorpass.policy.base import Policy
 from doorpass.policy.checkpoint import CheckpointError, load_policy, read_policy_info
+from doorpass.policy.config import PolicyConfig
+
+
+def inference_config(directory: str | os.PathLike[str], num_inference_steps: int | None = None) -> PolicyConfig:
+    """The config checkpoint ``directory`` is run with: its own, with ``num_inference_steps`` DDIM
+    steps instead of its own when given (diffusion only). Raises :class:`CheckpointError` naming
+    what is wrong, without loading any weights."""
+    info = read_policy_info(directory)
+    if num_inference_steps is None:
+        return info.config
+    if not hasattr(info.config, "num_inference_steps"):
+        raise CheckpointError(f"checkpoint {directory} holds a '{info.policy}' policy, which takes no denoising steps")
+    try:
+        return dataclasses.replace(info.config, num_inference_steps=num_inference_steps)
+    except ConfigError as error:
+        raise CheckpointError(f"checkpoint {directory}: {error}") from None
 
 
 def load_for_inference(
@@ -18,20 +34,9 @@ def load_for_inference(
     device: str | torch.device = "cpu",
 ) -> Policy:
     """The policy of checkpoint ``directory`` ready to act: EMA weights when it kept them, eval mode
-    (centre crops, no dropout), gradients off.
-
-    ``num_inference_steps``: DDIM steps to sample with instead of the checkpoint's (diffusion only).
-    Raises :class:`doorpass.policy.checkpoint.CheckpointError` naming what is wrong.
+    (centre crops, no dropout), gradients off; ``num_inference_steps`` as in :func:`inference_config`.
     """
-    info = read_policy_info(directory)
-    config = info.config
-    if num_inference_steps is not None:
-        if not hasattr(config, "num_inference_steps"):
-            raise CheckpointError(f"checkpoint {directory} holds a '{info.policy}' policy, which takes no denoising steps")
-        try:
-            config = dataclasses.replace(config, num_inference_steps=num_inference_steps)
-        except ConfigError as error:
-            raise CheckpointError(f"checkpoint {directory}: {error}") from None
+    config = inference_config(directory, num_inference_steps)
     policy = load_policy(directory, expect=config, weights="ema", device=device)
     policy.requires_grad_(False)
     return policy.eval()
