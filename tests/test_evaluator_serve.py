@@ -18,7 +18,7 @@ import pytest
 from mlflow import MlflowClient
 
 from doorpass.services.evaluator.records import scored_tag
-from doorpass.tracking import LAST_STEP_TAG
+from doorpass.tracking import LAST_STEP_TAG, experiment_id
 from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
 
 SERVE = ["evaluator", "serve", "--episodes", "1", "--workers", "1", "--seed", "77", "--set", "episode.time_limit=1.0"]
@@ -43,15 +43,16 @@ def _summary(process: subprocess.Popen, timeout: float = 120) -> dict:
 
 
 @pytest.mark.slow
-def test_serve_scores_each_new_checkpoint_once_across_restarts(tmp_path):
+def test_serve_scores_each_new_checkpoint_once_across_restarts_and_records_what_does_not_load(tmp_path):
     store = write_store(tmp_path / "store.zarr", episodes=2)
     tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = MlflowClient(tracking_uri)
+    broken = _damaged_run(tracking_uri, tmp_path)  # a run whose checkpoint does not load, waiting already
     server = _serve(tracking_uri, tmp_path, "--every", "1")
     try:
         train = ["train", "--store", str(store), "--config", "state", "--steps", "6", "--checkpoint-every", "2",
                  "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
         run_id = summary_of(run_cli(train, tracking_uri, tmp_path))["run_id"]
-        client = MlflowClient(tracking_uri)
         deadline = time.monotonic() + 480
         while time.monotonic() < deadline:
             records = _records(client, run_id, [2, 4, 6])
@@ -66,37 +67,27 @@ def test_serve_scores_each_new_checkpoint_once_across_restarts(tmp_path):
     finally:
         if server.poll() is None:
             server.kill()
-    assert first["scored"] == 3 and first["errors"] == 0
+    assert first["scored"] == 3 and first["errors"] == 1
+    error = _records(client, broken, [2])[2]
+    assert error["status"] == "error" and "not readable JSON" in error["error"]
     for name in ("success_rate", "chunk_latency_p50_ms"):
         assert sorted(m.step for m in client.get_metric_history(run_id, f"eval/nominal/{name}")) == [2, 4, 6]
-    # a restart finds nothing left to score, and scores nothing twice
+    # a restart finds nothing left to score (errors are not retried blindly), and scores nothing twice
     again = _summary(_serve(tracking_uri, tmp_path, "--once"))
-    assert again["scored"] == 0
+    assert again["scored"] == 0 and again["errors"] == 0
     assert len(client.get_metric_history(run_id, "eval/nominal/success_rate")) == 3
 
 
-@pytest.mark.slow
-def test_a_checkpoint_that_does_not_load_gets_an_error_record_and_the_service_goes_on(tmp_path):
-    store = write_store(tmp_path / "store.zarr", episodes=2)
-    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    train = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
-             "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
-    good = summary_of(run_cli(train, tracking_uri, tmp_path))["run_id"]
+def _damaged_run(tracking_uri: str, folder: Path) -> str:
+    """A run in the trainer's experiment whose complete checkpoint at step 2 is not a checkpoint."""
     client = MlflowClient(tracking_uri)
-    experiment = client.get_experiment_by_name("doorpass-train").experiment_id
-    broken = client.create_run(experiment, run_name="broken").info.run_id
-    damaged = tmp_path / "damaged"
+    broken = client.create_run(experiment_id(tracking_uri), run_name="broken").info.run_id
+    damaged = folder / "damaged"
     damaged.mkdir()
     (damaged / "policy.json").write_text("{not json")
     client.log_artifacts(broken, str(damaged), "checkpoints/step_00000002/policy")
     client.set_tag(broken, LAST_STEP_TAG, "2")
-
-    summary = _summary(_serve(tracking_uri, tmp_path, "--once"))
-    assert summary["scored"] == 1 and summary["errors"] == 1
-    assert _records(client, good, [2])[2]["status"] == "done"
-    error = _records(client, broken, [2])[2]
-    assert error["status"] == "error" and "not readable JSON" in error["error"]
-    assert _summary(_serve(tracking_uri, tmp_path, "--once"))["scored"] == 0  # errors are not retried blindly
+    return broken
 
 
 @pytest.mark.slow
@@ -113,7 +104,7 @@ def test_sigterm_stops_between_episodes_and_releases_the_checkpoint_unscored(tmp
         while (_records(client, run_id, [2])[2] or {}).get("status") != "claimed":
             assert time.monotonic() < deadline and server.poll() is None, "the evaluator never claimed the checkpoint"
             time.sleep(0.5)
-        time.sleep(8)  # some episodes in flight
+        time.sleep(3)  # episodes in flight
         server.send_signal(signal.SIGTERM)
         summary = _summary(server, timeout=120)
     finally:

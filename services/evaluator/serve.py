@@ -52,13 +52,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     tracking_uri = resolve_tracking_uri(args.tracking_uri)
     experiment = args.experiment or os.environ.get("MLFLOW_EXPERIMENT_NAME", EXPERIMENT_DEFAULT)
     stop = threading.Event()
-    for signum in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(signum, lambda *_: stop.set())
     me = f"{socket.gethostname()}:{os.getpid()}"
     counts = {"scored": 0, "errors": 0, "released": 0}
     results: list[dict[str, Any]] = []
     started = time.perf_counter()
     with ray_cluster(cluster_address(args.ray_address), num_cpus=args.workers):
+        for signum in (signal.SIGTERM, signal.SIGINT):  # after Ray's start: its own handler aborts
+            signal.signal(signum, lambda *_: stop.set())
         while not stop.is_set():
             for run_id, step, scenario in waiting(tracking_uri, experiment, args.preset, args.scenarios):
                 if stop.is_set():

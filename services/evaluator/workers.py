@@ -25,7 +25,7 @@ def read_checkpoint_files(folder: Path) -> CheckpointFiles:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-@ray.remote(num_cpus=1, max_restarts=1, runtime_env={"env_vars": ROLLOUT_WORKER_ENV})
+@ray.remote(num_cpus=1, runtime_env={"env_vars": ROLLOUT_WORKER_ENV})
 class EvaluationWorker:
     """One policy and one environment; :meth:`run` plays one episode.
 
