@@ -181,7 +181,8 @@ def run_episodes(
                 next_index = queue.pop(0)
                 pending[worker.run.remote(plan.seed, next_index, plan.videos)] = (worker, next_index)
     finally:
-        for worker in workers:
+        ray.wait([worker.close.remote() for worker in workers], num_returns=len(workers), timeout=10)
+        for worker in workers:  # closed (their scratch folders gone) or, past the timeout, ended anyway
             ray.kill(worker)
     if len(outcomes) < plan.episodes:
         raise EvaluationStopped(f"{label}: stopped after {len(outcomes)} of {plan.episodes} episodes")
