@@ -6,5 +6,10 @@ and the simulated robot later), so observations reach a policy, and its actions 
 
 from doorpass.runtime.adapter import PolicyAdapter, PolicyFitError, PolicyModeError, policy_observation
 from doorpass.runtime.loading import load_for_inference
+from doorpass.runtime.predictor import ChunkPredictor, TorchPredictor
 
-__all__ = ["PolicyAdapter", "PolicyFitError", "PolicyModeError", "load_for_inference", "policy_observation"]
+__all__ = [
+    "ChunkPredictor",
+    "PolicyAdapter", "PolicyFitError", "PolicyModeError", "load_for_inference", "policy_observation",
+    "TorchPredictor",
+]

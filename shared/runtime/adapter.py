@@ -21,10 +21,7 @@ from doorpass.errors import DoorpassError
 from doorpass.layout import STATE_NAMES
 from doorpass.policy.base import Policy
 from doorpass.policy.config import PolicyConfig
-
-
-class PolicyModeError(DoorpassError):
-    """A policy in training mode (random crops, dropout, raw weights) was handed to inference."""
+from doorpass.runtime.predictor import PolicyModeError
 
 
 class PolicyFitError(DoorpassError):
