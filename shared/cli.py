@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from doorpass import __version__
 from doorpass.commandline import OneLineParser, print_summary
-from doorpass.errors import DoorpassError
+from doorpass.errors import DoorpassError, RefusedError
 
 PROVIDERS: tuple[str, ...] = (
     "doorpass.demo",
@@ -61,6 +61,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.print_help()
             return 2
         summary = args.handler(args)
+    except RefusedError as error:
+        print_summary(error.summary, getattr(args, "json", False))
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     except DoorpassError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -95,7 +95,7 @@ def add_overrides(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a config value, e.g. --set randomization.lighting=false (repeatable)",
+        help="override a config value, e.g. --set randomization.lighting.enabled=false (repeatable)",
     )
 
 

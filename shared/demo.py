@@ -2,25 +2,27 @@
 
 Each stage is the real sub-command run as its own process (``doorpass collect ... --json`` and so
 on), so the demo exercises exactly the contracts a user relies on: local Ray, a local zarr store,
-MLflow on a sqlite file under the work directory. Stages whose services are not built yet are listed
-in the summary as such, never simulated.
+MLflow on a sqlite file under the work directory, the gateway and the simulated robot on zenoh over
+loopback. Success rates are the stages' own figures, whatever they are.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
+import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from doorpass.commandline import add_common, non_negative_int, positive_int
+from doorpass.commandline import add_common, non_negative_float, non_negative_int, positive_int
 from doorpass.errors import DoorpassError
 
-STAGES_NOT_BUILT: tuple[str, ...] = ("promote", "gateway serve", "robot sim")
-"""Stages of the whole loop (DESIGN.md) whose services do not exist yet."""
+DEMO_MODEL_NAME = "doorpass-demo"
+"""Registered model the demo promotes and serves."""
 
 
 class DemoStageFailed(DoorpassError):
@@ -30,22 +32,27 @@ class DemoStageFailed(DoorpassError):
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "demo",
-        help="the loop, small, on embedded defaults: collect, inspect, train, evaluate (what is built so far)",
+        help="the whole loop, small, on embedded defaults: collect, train, evaluate, promote, serve, drive",
         description=(
             "Run the loop on embedded defaults: expert rollouts on a local Ray into a local zarr store, "
-            "the store's summary, a short cpu-small training run tracked in MLflow on sqlite, and its "
-            "checkpoint driving the simulated robot (success rate logged to the run). "
-            f"Not built yet, and listed as such: {', '.join(STAGES_NOT_BUILT)}."
+            "the store's summary, a short training run tracked in MLflow on sqlite, its checkpoint scored "
+            "in simulation, promoted to the model registry (exported, scored again, aliased), served by the "
+            "zenoh gateway on loopback, and the simulated robot driven through the door over zenoh."
         ),
     )
     parser.add_argument("--workdir", default="work/demo", help="where the demo writes (default: work/demo)")
-    parser.add_argument("--episodes", type=positive_int, default=4, help="expert episodes (default: 4)")
+    parser.add_argument("--episodes", type=positive_int, default=24, help="expert episodes (default: 24)")
     parser.add_argument("--workers", type=positive_int, default=2, help="rollout workers (default: 2)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="collection seed (default: 0)")
-    parser.add_argument("--train-steps", type=positive_int, default=200, help="training steps (default: 200)")
-    parser.add_argument("--config", default="cpu-small", help="train preset (default: cpu-small)")
+    parser.add_argument("--train-steps", type=positive_int, default=2000, help="training steps (default: 2000)")
+    parser.add_argument("--config", default="state", help="train preset (default: state)")
     parser.add_argument(
-        "--eval-episodes", type=positive_int, default=2, help="closed-loop evaluation episodes (default: 2)"
+        "--eval-episodes", type=positive_int, default=4,
+        help="closed-loop episodes of each scoring stage: eval, promote, robot sim (default: 4)",
+    )
+    parser.add_argument(
+        "--min-success", type=non_negative_float, default=0.0,
+        help="promotion gate (default: 0, so the demo serves whatever it trained; use 0.5 or more for real)",
     )
     add_common(parser)
     parser.set_defaults(handler=run)
@@ -57,6 +64,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     workdir.mkdir(parents=True, exist_ok=True)
     store = workdir / "demos.zarr"
     tracking_uri = f"sqlite:///{workdir / 'mlflow.db'}"
+    episodes = str(args.eval_episodes)
     collected = _stage(
         "collect", "--store", str(store), "--episodes", str(args.episodes),
         "--workers", str(args.workers), "--seed", str(args.seed),
@@ -67,12 +75,26 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "--checkpoint-every", str(args.train_steps), "--tracking-uri", tracking_uri,
     )
     evaluated = _stage(
-        "eval", "--run", trained["run_id"], "--episodes", str(args.eval_episodes), "--workers", str(args.workers),
+        "eval", "--run", trained["run_id"], "--episodes", episodes, "--workers", str(args.workers),
         "--tracking-uri", tracking_uri,
     )
+    promoted = _stage(
+        "promote", "--run", trained["run_id"], "--name", DEMO_MODEL_NAME, "--min-success", str(args.min_success),
+        "--episodes", episodes, "--workers", str(args.workers), "--tracking-uri", tracking_uri,
+    )
+    robot = "demo-robot"
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    with _Gateway(
+        "gateway", "serve", "--model", f"{DEMO_MODEL_NAME}@{promoted['alias']}", "--robot", robot,
+        "--listen", endpoint, "--tracking-uri", tracking_uri,
+    ) as gateway:
+        driven = _stage("robot", "sim", "--connect", endpoint, "--robot", robot, "--episodes", episodes)
+    served = gateway.summary
     print(
-        f"demo: the policy passed the door in {evaluated['successes']} of {evaluated['episodes']} simulated "
-        f"episodes; browse the run with: mlflow ui --backend-store-uri {tracking_uri}",
+        f"demo: over zenoh the promoted model (version {promoted['version']}, {promoted['precision']}) passed "
+        f"the door in {driven['successes']} of {driven['episodes']} simulated episodes "
+        f"(in process: {evaluated['successes']} of {evaluated['episodes']}); browse the runs and the "
+        f"registry with: mlflow ui --backend-store-uri {tracking_uri}",
         file=sys.stderr,
     )
     return {
@@ -87,7 +109,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "eval_episodes": evaluated["episodes"],
         "eval_successes": evaluated["successes"],
         "eval_success_rate": evaluated["success_rate"],
-        "stages_not_built": list(STAGES_NOT_BUILT),
+        "model_uri": promoted["model_uri"],
+        "promoted": promoted["promoted"],
+        "promote_success_rate": promoted["success_rate"],
+        "robot_episodes": driven["episodes"],
+        "robot_successes": driven["successes"],
+        "robot_success_rate": driven["success_rate"],
+        "robot_latency_ms": driven.get("latency_ms"),
+        "gateway_chunks_sent": served.get("chunks_sent"),
         "seconds": round(time.perf_counter() - started, 1),
     }
 
@@ -103,3 +132,41 @@ def _stage(*command: str) -> dict[str, Any]:
     for line in lines:
         print(f"  {line}", file=sys.stderr)
     return json.loads(lines[-1])
+
+
+def _free_port() -> int:
+    """A TCP port on 127.0.0.1 nobody listens on now."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+class _Gateway:
+    """``doorpass gateway serve ... --json`` as a background process for the ``with`` block; stopped
+    with SIGTERM at its end, its summary kept in :attr:`summary`."""
+
+    def __init__(self, *command: str) -> None:
+        self.command = command
+        self.summary: dict[str, Any] = {}
+
+    def __enter__(self) -> _Gateway:
+        print(f"demo: doorpass {' '.join(self.command)} (in the background)", file=sys.stderr, flush=True)
+        argv = [sys.executable, "-m", "doorpass.cli", *self.command, "--json"]
+        self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.process.send_signal(signal.SIGTERM)
+        try:
+            output, _ = self.process.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            output, _ = self.process.communicate()
+        lines = output.strip().splitlines()
+        if self.process.returncode != 0 or not lines:
+            if exc[0] is None:
+                raise DemoStageFailed(f"demo stage 'doorpass {self.command[0]}' failed (exit {self.process.returncode})")
+            return
+        for line in lines:
+            print(f"  {line}", file=sys.stderr)
+        self.summary = json.loads(lines[-1])

@@ -15,3 +15,12 @@ class ConfigError(DoorpassError):
 
 class NotBuiltError(DoorpassError):
     """The requested capability does not exist yet; says which one."""
+
+
+class RefusedError(DoorpassError):
+    """The command did its work and refused the outcome (a gate not met); ``summary`` holds its
+    figures, which the command line prints as it prints a summary, before the error line."""
+
+    def __init__(self, message: str, summary: dict) -> None:
+        super().__init__(message)
+        self.summary = summary

@@ -22,3 +22,8 @@ TUNING_SEEDS: tuple[int, ...] = (0, 1, 3, 5, 7, 11, 2024, 4048)
 these seeds, and policy recipes were compared by evaluations with these seeds. Figures the project
 reports come from other seeds (``docs/evaluation.md`` says which); a test that needs an episode
 nobody tuned on picks a seed outside this tuple."""
+
+
+EVALUATION_SEED_DEFAULT = 1_000_000
+"""Default evaluation seed of closed-loop runs of a model (``doorpass eval``, ``promote``, the
+simulated robot): far from the collection seeds people pick (0, 1, 2, ...)."""

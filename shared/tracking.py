@@ -7,7 +7,7 @@ The trainer writes, and the evaluator (and later the promoter) reads, this layou
 * tag :data:`LAST_CHECKPOINT_TAG`: the artifact path of the newest complete checkpoint, and
   :data:`LAST_STEP_TAG` its step: every checkpoint at or below that step is complete;
 * tag :data:`COLLECTION_SEEDS_TAG`: the collection seeds of the training episodes (JSON list), so
-  evaluations can keep to other seeds.
+  evaluations can keep to other seeds; tag :data:`DATASET_STORE_TAG`: the store they come from.
 """
 
 from __future__ import annotations
@@ -27,6 +27,8 @@ LAST_CHECKPOINT_TAG = "doorpass.train.last_checkpoint"
 LAST_STEP_TAG = "doorpass.train.last_checkpoint_step"
 COLLECTION_SEEDS_TAG = "doorpass.dataset.collection_seeds"
 """JSON list of the collection seeds of the episodes a run trains on."""
+DATASET_STORE_TAG = "doorpass.dataset.store"
+"""Absolute path of the store a run trains on (int8 promotion calibrates on it)."""
 CHECKPOINTS_DIR = "checkpoints"
 POLICY_DIR = "policy"
 _CHECKPOINT_NAME = re.compile(r"^step_(\d{8})$")
@@ -118,24 +120,31 @@ def first_line(error: BaseException) -> str:
 
 
 def resolve_policy_source(source: str, tracking_uri: str, scratch: Path, flag: str) -> Path:
-    """The local folder of the policy checkpoint ``source`` names, downloaded into ``scratch``.
+    """The local folder of the policy checkpoint (or deployment artifact) ``source`` names,
+    downloaded into ``scratch``.
 
-    ``source``: a local checkpoint folder (or one holding a single checkpoint), an MLflow run id
-    (its newest complete checkpoint), or a ``runs:/``, ``models:/`` or ``mlflow-artifacts:/`` URI
+    ``source``: a local checkpoint or deployment folder (or one holding a single one), an MLflow run
+    id (its newest complete checkpoint), or a ``runs:/``, ``models:/`` or ``mlflow-artifacts:/`` URI
     of a folder holding one. ``flag`` names the option in error messages (``--init-from``).
     """
     from doorpass.policy.checkpoint import INFO_FILE
+    from doorpass.runtime.deployment import INFO_FILE as DEPLOYMENT_FILE
 
     def policy_in(folder: Path) -> Path:
-        if (folder / INFO_FILE).is_file():
+        if (folder / INFO_FILE).is_file() or (folder / DEPLOYMENT_FILE).is_file():
             return folder
         if (folder / POLICY_DIR / INFO_FILE).is_file():
             return folder / POLICY_DIR
-        found = sorted(p.parent for p in folder.rglob(INFO_FILE))
+        # os.walk skips folders that vanish or cannot be read mid-walk (rglob raises on them).
+        found = sorted(
+            Path(root) for root, _, files in os.walk(folder) if INFO_FILE in files or DEPLOYMENT_FILE in files
+        )
         if len(found) == 1:
             return found[0]
         if not found:
-            raise PolicySourceError(f"{flag} {source}: holds no policy checkpoint ({INFO_FILE})")
+            raise PolicySourceError(
+                f"{flag} {source}: holds no policy checkpoint ({INFO_FILE}) or deployment ({DEPLOYMENT_FILE})"
+            )
         raise PolicySourceError(f"{flag} {source}: holds {len(found)} policy checkpoints; name one of them")
 
     local = Path(source).expanduser()
@@ -158,10 +167,24 @@ def resolve_policy_source(source: str, tracking_uri: str, scratch: Path, flag: s
         os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
         scratch.mkdir(parents=True, exist_ok=True)
         try:
+            # MLflow resolves models:/ with its global registry, not the one given: resolve it here
+            uri = model_version(tracking_uri, source).source if source.startswith("models:/") else source
             folder = mlflow.artifacts.download_artifacts(
-                artifact_uri=source, dst_path=str(scratch), tracking_uri=tracking_uri, registry_uri=tracking_uri
+                artifact_uri=uri, dst_path=str(scratch), tracking_uri=tracking_uri, registry_uri=tracking_uri
             )
         except Exception as error:  # MLflow raises several types for unknown runs, models, paths
             raise PolicySourceError(f"{flag} {source}: cannot download it ({first_line(error)})") from None
         return policy_in(Path(folder))
     raise PolicySourceError(f"{flag} {source}: not a checkpoint folder, an MLflow run id, or a runs:/ or models:/ URI")
+
+
+def model_version(tracking_uri: str, uri: str):
+    """The registry's :class:`mlflow.entities.model_registry.ModelVersion` that ``models:/NAME/VERSION``
+    or ``models:/NAME@ALIAS`` names (MLflow's own error when there is none)."""
+    name_and_version = uri.removeprefix("models:/").strip("/")
+    registry = client(tracking_uri)
+    if "@" in name_and_version:
+        name, alias = name_and_version.split("@", 1)
+        return registry.get_model_version_by_alias(name, alias)
+    name, _, version = name_and_version.partition("/")
+    return registry.get_model_version(name, version)

@@ -65,11 +65,11 @@ def test_bad_input_is_one_line_naming_the_problem(args, names):
     assert result.stdout == ""
 
 
-def test_unbuilt_command_says_so_and_fails(capsys):
+def test_promote_needs_a_model_name(capsys):
     code = main(["promote", "--run", "abc", "--json"])
     assert code != 0
     err = capsys.readouterr().err
-    assert "not built yet" in err and "promote" in err
+    assert err.count("\n") == 1 and "--name" in err
 
 
 def test_summary_is_last_line_json(capsys):

@@ -175,4 +175,4 @@ def test_bad_input_gets_one_line_a_nonzero_exit_and_leaves_the_store_as_it_was(t
     assert not new_store.exists()
 
     refused = doorpass("collect", "--store", str(new_store), "--episodes", "1", "--scenario", "unseen_colors")
-    assert refused.returncode == 2 and "unknown scenario 'unseen_colors'" in refused.stderr
+    assert refused.returncode == 2 and "scenario 'unseen_colors' is held out for evaluation" in refused.stderr

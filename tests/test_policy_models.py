@@ -1,4 +1,4 @@
-"""The policy models: shapes, learning on a tiny batch, action queues, preprocessing, bad input."""
+"""The policy models: shapes, learning on a tiny batch, preprocessing, the FiLM split, bad input."""
 
 from __future__ import annotations
 
@@ -44,12 +44,6 @@ def test_shapes_of_loss_chunk_and_action(kind):
     assert all(p.grad is not None for p in policy.parameters() if p.requires_grad)
     policy.eval()
     assert policy.predict_chunk(batch).shape == (3, config.horizon, 17)
-    obs = {"state": batch["state"][0, 0]}
-    if config.use_privileged:
-        obs["privileged"] = batch["privileged"][0, 0]
-    if config.cameras:
-        obs["images"] = {c: batch["images"][c][0, 0] for c in config.cameras}
-    assert policy.select_action(obs).shape == (17,)
 
 
 @pytest.mark.parametrize("preset", ["cpu-small", "state", "act-cpu-small"])
@@ -90,51 +84,6 @@ def test_loss_falls_on_a_fixed_tiny_batch(kind):
         optimizer.step()
         losses.append(loss.item())
     assert sum(losses[-10:]) / 10 < 0.5 * sum(losses[:5]) / 5
-
-
-def test_select_action_executes_t_a_actions_of_each_chunk_from_the_current_step():
-    policy = _policy("state").eval()
-    config = policy.config
-    calls = []
-    chunk = torch.arange(config.horizon, dtype=torch.float32)[None, :, None].expand(1, -1, 17)
-
-    def fake_predict(obs, generator=None):
-        calls.append(obs)
-        return chunk + 100 * len(calls)
-
-    policy.predict_chunk = fake_predict
-    policy.reset()
-    first_state = torch.full((20,), 1.0)
-    actions = [policy.select_action({"state": first_state + t, "privileged": torch.zeros(10)}) for t in range(12)]
-    assert len(calls) == 2  # steps 0 and 8 (T_a = 8)
-    assert [a[0].item() for a in actions] == [102.0 + i for i in range(8)] + [202.0 + i for i in range(4)]
-    # At the episode's start the first observation fills all T_o slots; later the last T_o are kept.
-    assert torch.equal(calls[0]["state"][0, :, 0], torch.tensor([1.0, 1.0, 1.0]))
-    assert torch.equal(calls[1]["state"][0, :, 0], torch.tensor([7.0, 8.0, 9.0]))
-    policy.reset()
-    policy.select_action({"state": first_state, "privileged": torch.zeros(10)})
-    assert len(calls) == 3
-
-
-def test_act_temporal_ensembling_averages_every_chunk_that_covers_now():
-    policy = _policy("act-state").eval()
-    coeff = policy.config.temporal_ensemble_coeff
-    observations = [
-        {"state": torch.randn(20, generator=torch.Generator().manual_seed(t)), "privileged": torch.zeros(10)}
-        for t in range(5)
-    ]
-    chunks = [
-        policy.predict_chunk({"state": o["state"][None, None], "privileged": o["privileged"][None, None]})[0]
-        for o in observations
-    ]
-    policy.reset()
-    for t, obs in enumerate(observations):
-        action = policy.select_action(obs)
-        # chunk i (predicted at step i) holds its prediction for step t at index t - i; i = 0 is oldest.
-        weights = torch.exp(-coeff * torch.arange(t + 1, dtype=torch.float32))
-        predictions = torch.stack([chunks[i][t - i] for i in range(t + 1)])
-        expected = (weights[:, None] * predictions).sum(0) / weights.sum()
-        assert torch.allclose(action, expected, atol=1e-5)
 
 
 def test_random_crop_in_training_and_centre_crop_in_evaluation():
@@ -317,16 +266,6 @@ def test_parameter_counts_split_by_part_for_logging():
     assert counts["total"] == sum(p.numel() for p in policy.parameters())
 
 
-def test_select_action_is_reproducible_with_a_generator():
-    policy = _policy("state").eval()
-    obs = {"state": torch.ones(20), "privileged": torch.zeros(10)}
-    first = []
-    for _ in range(2):
-        policy.reset()
-        first.append(policy.select_action(obs, generator=torch.Generator().manual_seed(9)))
-    assert torch.equal(first[0], first[1])
-
-
 def test_relative_positions_round_trip_and_leave_velocities_and_grippers_absolute(tmp_path):
     from dataclasses import replace
 
@@ -353,3 +292,50 @@ def test_relative_positions_round_trip_and_leave_velocities_and_grippers_absolut
     absolute = [i for i in range(17) if i not in action_index]
     assert torch.allclose(normalized[0, :, absolute], policy.normalizer.normalize("action", action)[0, :, absolute])
     assert len(POSITION_ACTIONS) == 13
+
+
+def test_spatial_softmax_finds_the_peak_of_each_keypoint_map():
+    from doorpass.policy.encoders import SpatialSoftmax
+
+    pool = SpatialSoftmax(channels=2, keypoints=2, height=5, width=9)
+    with torch.no_grad():  # keypoint map i = channel i, sharpened
+        pool.keypoints.weight.copy_(torch.eye(2).view(2, 2, 1, 1) * 50)
+        pool.keypoints.bias.zero_()
+    maps = torch.zeros(1, 2, 5, 9)
+    maps[0, 0, 0, 0] = 1.0  # top left: (x, y) = (-1, -1)
+    maps[0, 1, 2, 6] = 1.0  # row 2 of 0..4, column 6 of 0..8: (0.5, 0)
+    keypoints = pool(maps)
+    assert keypoints.shape == (1, 4)
+    assert torch.allclose(keypoints, torch.tensor([[-1.0, -1.0, 0.5, 0.0]]), atol=1e-4)
+
+
+def test_the_lerobot_preset_pools_keypoints_into_64_features_and_learns_through_them():
+    from doorpass.policy.encoders import CameraEncoder, SpatialSoftmax
+
+    config = load_policy_config("lerobot")
+    assert config.down_dims == (512, 1024, 2048) and config.encoder.backbone == "resnet18"
+    assert (config.encoder.spatial_softmax_keypoints, config.encoder.feature_dim) == (32, 64)
+    torch.manual_seed(0)
+    encoder = CameraEncoder(config.encoder, config.image_shape)  # ResNet-18 on 180x240 frames
+    assert isinstance(encoder.pool, SpatialSoftmax) and encoder.pool.keypoints.out_channels == 32
+    frames = torch.randint(0, 256, (2, 3, *config.image_shape), dtype=torch.uint8)
+    features = encoder(frames, frames_per_crop=1)
+    assert features.shape == (2, 64) and encoder.feature_dim == 64
+    features.square().sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in encoder.parameters())
+
+
+def test_a_keypoint_policy_trains_end_to_end():
+    from policy_inputs import SMALL_VISUAL, TINY_UNET
+
+    config = load_policy_config("cpu-small", SMALL_VISUAL + TINY_UNET + ["params.encoder.spatial_softmax_keypoints=4"])
+    policy = make_policy(config, random_stats(config))
+    assert policy.obs_encoder.feature_dim == 3 * 16  # 2 * 4 keypoint coordinates, projected to 16
+    batch = random_batch(config, batch_size=2)
+    policy.compute_loss(batch).backward()
+    assert all(p.grad is not None for p in policy.parameters())
+    assert policy.eval().predict_chunk(batch).shape == (2, config.horizon, 17)
+    with pytest.raises(ConfigError, match="spatial_softmax_keypoints must be >= 1"):
+        load_policy_config("cpu-small", ["params.encoder.spatial_softmax_keypoints=0"])
+    with pytest.raises(ConfigError, match="ACT attends over the camera feature maps"):
+        load_policy_config("act", ["params.encoder.spatial_softmax_keypoints=32"])

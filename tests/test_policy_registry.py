@@ -24,6 +24,7 @@ from doorpass.policy import (
 )
 from doorpass.policy.checkpoint import load_policy, save_policy
 from doorpass.policy.registry import PRESET_FAMILY
+from doorpass.runtime import TorchPredictor
 from policy_inputs import random_batch, random_stats
 
 torch.set_num_threads(1)
@@ -94,7 +95,9 @@ def test_a_user_policy_registers_and_works_with_presets_checkpoints_and_actions(
     save_policy(tmp_path / "ckpt", policy)
     loaded = load_policy(tmp_path / "ckpt", expect=config)
     assert isinstance(loaded, MeanActionPolicy)
-    assert loaded.select_action({"state": torch.zeros(20)}).shape == (17,)
+    predictor = TorchPredictor(loaded)
+    predictor.observe({"state": torch.zeros(20)})
+    assert predictor.predict().shape == (config.horizon, 17)
     with pytest.raises(ConfigError, match="already registered"):
 
         class Impostor(MeanActionPolicy):

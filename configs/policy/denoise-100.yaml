@@ -1,5 +1,6 @@
-# Ablation (the paper's table): 100 denoising steps in training and at inference, so inference time
-# falls with the steps. (`paper` trains with 100 and infers with 10, as the paper deployed.)
+# Ablation row of the paper's table: the paper's model (K = 100 diffusion steps in training) sampled
+# with all 100 DDIM steps at inference; denoise-30/20/10 sample the same model in fewer steps, so
+# their inference time falls with the steps. (`paper` samples in 10, as the paper deployed.)
 base: paper
 params:
   num_train_timesteps: 100

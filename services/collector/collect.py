@@ -55,6 +55,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from doorpass.sim.config import SCENARIOS, load_sim_config
 
     usable = [s for s in SCENARIOS if s not in HELD_OUT_SCENARIOS]
+    if args.scenario in HELD_OUT_SCENARIOS:
+        raise CollectionError(
+            f"scenario '{args.scenario}' is held out for evaluation (collections use: {', '.join(usable)})"
+        )
     if args.scenario not in usable:
         raise CollectionError(f"unknown scenario '{args.scenario}' (collections use: {', '.join(usable)})")
     sim_config = load_sim_config(args.preset, args.overrides)

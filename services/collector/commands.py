@@ -25,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     expert.add_argument("--preset", default="paper", help="sim preset under configs/sim (default: paper)")
     expert.add_argument(
-        "--scenario", default="nominal", help="nominal | disturbance | unseen_colors (default: nominal)"
+        "--scenario", default="nominal", help="nominal | disturbance (default: nominal; unseen_colors is held out for evaluation)"
     )
     expert.add_argument("--video", default=None, metavar="PATH", help="write a video of the first episode")
     add_action_noise(expert)

@@ -1,4 +1,4 @@
-"""Sub-commands of the evaluation service: ``eval``, ``evaluator serve``."""
+"""Sub-commands of the evaluation service: ``eval``, ``evaluator serve``, ``promote``."""
 
 from __future__ import annotations
 
@@ -10,12 +10,11 @@ from doorpass.commandline import (
     add_ray,
     add_tracking,
     lazy_handler,
+    non_negative_float,
     non_negative_int,
     positive_int,
 )
-
-EVALUATION_SEED_DEFAULT = 1_000_000
-"""Default evaluation seed: far from the collection seeds people pick (0, 1, 2, ...)."""
+from doorpass.seeding import EVALUATION_SEED_DEFAULT
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -73,6 +72,38 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_common(serve)
     serve.set_defaults(handler=lazy_handler("doorpass.services.evaluator.serve:run"))
 
+    promote = subparsers.add_parser(
+        "promote",
+        help="export a run's checkpoint, register it, score that artifact, move the alias if it clears the gate",
+    )
+    promote.add_argument("--run", required=True, metavar="RUN_ID", help="MLflow training run")
+    promote.add_argument(
+        "--checkpoint", default="latest", metavar="STEP|latest|best",
+        help="which of the run's checkpoints (default: latest)",
+    )
+    promote.add_argument("--name", required=True, help="registered model name (created on first use)")
+    promote.add_argument(
+        "--alias", default="production", help="alias moved to the new version if it passes (default: production)"
+    )
+    promote.add_argument(
+        "--quantize", choices=["int8", "fp32"], default="int8",
+        help="precision of the deployment: int8 (calibrated on the run's store) or fp32 (default: int8)",
+    )  # fmt: skip
+    promote.add_argument(
+        "--min-success", type=unit_interval, default=0.5, metavar="X",
+        help="success rate (0 to 1) the version needs for the alias to move (default: 0.5)",
+    )  # fmt: skip
+    promote.add_argument("--store", default=None, help="store to calibrate int8 on (default: the run's training store)")
+    add_episode_options(promote)
+    promote.add_argument(
+        "--scenario", default="nominal", help="nominal | disturbance | unseen_colors (default: nominal)"
+    )
+    add_overrides(promote)
+    add_ray(promote)
+    add_tracking(promote)
+    add_common(promote)
+    promote.set_defaults(handler=lazy_handler("doorpass.services.evaluator.promote:run"))
+
 
 def add_episode_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=positive_int, default=10, help="rollouts per checkpoint (default: 10)")
@@ -84,6 +115,14 @@ def add_episode_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--preset", default="paper", help="sim preset under configs/sim (default: paper)")
     parser.add_argument("--workers", type=positive_int, default=1, help="parallel rollout workers (default: 1)")
+
+
+def unit_interval(text: str) -> float:
+    """A number from 0 to 1 (a success rate)."""
+    value = non_negative_float(text)
+    if value > 1:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {text}")
+    return value
 
 
 def positive_int_list(text: str) -> list[int]:

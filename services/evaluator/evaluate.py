@@ -115,22 +115,24 @@ def _checkpoints(
 def check_policy_fits(
     checkpoint: Checkpoint, preset: str, overrides: tuple[str, ...], denoise_steps: list[int] | None = None
 ) -> None:
-    """Refuse a checkpoint that does not load, whose cameras and image size the preset lacks, or
-    that cannot sample with ``denoise_steps``."""
-    from doorpass.policy.checkpoint import CheckpointError, read_policy_info
+    """Refuse a checkpoint (or deployment artifact) that does not load, whose cameras and image size
+    the preset lacks, or that cannot sample with ``denoise_steps``."""
+    from doorpass.policy.checkpoint import CheckpointError
     from doorpass.runtime.adapter import PolicyFitError, check_fits
+    from doorpass.runtime.deployment import DeploymentError, deployment_config, is_deployment
     from doorpass.runtime.loading import inference_config
     from doorpass.sim.config import load_sim_config
 
+    config_of = deployment_config if is_deployment(checkpoint.folder) else inference_config
     try:
-        info = read_policy_info(checkpoint.folder)
-        for steps in denoise_steps or [None]:
-            inference_config(checkpoint.folder, steps)
-    except CheckpointError as error:
+        config = config_of(checkpoint.folder)
+        for steps in denoise_steps or []:
+            config_of(checkpoint.folder, steps)
+    except (CheckpointError, DeploymentError) as error:
         raise EvaluationError(f"{checkpoint.label}: {error}") from None
     images = load_sim_config(preset, overrides).images
     try:
-        check_fits(info.config, {c: (images.height, images.width, 3) for c in CAMERAS}, len(STATE_NAMES))
+        check_fits(config, {c: (images.height, images.width, 3) for c in CAMERAS}, len(STATE_NAMES))
     except PolicyFitError as error:
         raise EvaluationError(f"{checkpoint.label} does not fit sim preset '{preset}': {error}") from None
 

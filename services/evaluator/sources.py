@@ -28,6 +28,7 @@ from doorpass.tracking import (
     client,
     download_artifacts,
     first_line,
+    model_version,
     resolve_policy_source,
 )
 
@@ -136,15 +137,8 @@ def fetch_model(tracking_uri: str, source: str, scratch: Path) -> tuple[Checkpoi
 
 
 def _model_version_run(tracking_uri: str, source: str) -> str | None:
-    name_and_version = source.removeprefix("models:/")
-    mlflow_client = client(tracking_uri)
     try:
-        if "@" in name_and_version:
-            name, alias = name_and_version.split("@", 1)
-            version = mlflow_client.get_model_version_by_alias(name, alias)
-        else:
-            name, number = name_and_version.split("/", 1)
-            version = mlflow_client.get_model_version(name, number)
+        version = model_version(tracking_uri, source)
     except Exception:  # a URI the download resolved but the registry cannot describe
         return None
     return version.run_id or None

@@ -1,7 +1,7 @@
 """The Ray actor that runs evaluation episodes on whichever node Ray places it.
 
 Each worker gets the checkpoint's files as bytes (through Ray's object store, so nodes need no
-shared filesystem or MLflow access), loads the policy once for inference, builds its own
+shared filesystem or MLflow access), loads the policy's predictor once, builds its own
 environment and renderer in its own process (a renderer made before a fork deadlocks), and then
 runs the episodes it is handed one at a time, one CPU thread each.
 """
@@ -47,7 +47,7 @@ class EvaluationWorker:
     ) -> None:
         import torch
 
-        from doorpass.runtime import PolicyAdapter, load_for_inference
+        from doorpass.runtime import PolicyAdapter, load_predictor
         from doorpass.sim.env import DoorPassEnv
 
         torch.set_num_threads(1)
@@ -56,10 +56,10 @@ class EvaluationWorker:
         for name, data in checkpoint.items():
             (root / name).parent.mkdir(parents=True, exist_ok=True)
             (root / name).write_bytes(data)
-        policy = load_for_inference(root, num_inference_steps)
-        self.env = DoorPassEnv(preset, scenario, config=sim_config, cameras=tuple(policy.config.cameras))
+        predictor = load_predictor(root, num_inference_steps)
+        self.env = DoorPassEnv(preset, scenario, config=sim_config, cameras=tuple(predictor.config.cameras))
         low, high = self.env.action_space.low, self.env.action_space.high
-        self.adapter = PolicyAdapter(policy, low, high)
+        self.adapter = PolicyAdapter(predictor, low, high)
 
     def run(self, evaluation_seed: int, index: int, video: bool) -> tuple[dict[str, Any], bytes | None]:
         """Episode ``index`` of evaluation ``evaluation_seed``: its outcome (JSON-ready) and, when

@@ -23,7 +23,7 @@ from doorpass.errors import DoorpassError
 from doorpass.policy.config import PolicyConfig
 from doorpass.policy.normalize import FeatureStats, StatsError
 from doorpass.services.trainer.config import TrainConfig
-from doorpass.tracking import COLLECTION_SEEDS_TAG
+from doorpass.tracking import COLLECTION_SEEDS_TAG, DATASET_STORE_TAG
 
 
 class TrainingDataError(DoorpassError):
@@ -64,7 +64,7 @@ def select_episodes(store_path: str, config: TrainConfig) -> EpisodeSet:
 def dataset_tags(episodes: EpisodeSet) -> dict[str, Any]:
     """MLflow tags naming the data a run trains on."""
     return {
-        "doorpass.dataset.store": str(episodes.store),
+        DATASET_STORE_TAG: str(episodes.store),
         "doorpass.dataset.fingerprint": episodes.fingerprint,
         "doorpass.dataset.episodes": len(episodes.keys),
         "doorpass.dataset.steps": episodes.steps,

@@ -122,8 +122,8 @@ class DecoderBlock(nn.Module):
 
 
 class ACTPolicy(Policy):
-    """ACT behind the common interface; ``select_action`` ensembles chunks when
-    ``temporal_ensemble_coeff`` is set."""
+    """ACT behind the common interface. Temporal ensembling (``temporal_ensemble_coeff``) happens at
+    inference, in :class:`doorpass.runtime.PolicyAdapter`: a chunk every step, overlapping ones averaged."""
 
     config_class: ClassVar[type[ACTConfig]] = ACTConfig
     lora_scopes: ClassVar[tuple[str, ...]] = ("backbones", "encoder", "decoder", "vae_encoder")
@@ -156,7 +156,6 @@ class ACTPolicy(Policy):
         self.decoder = nn.ModuleList(DecoderBlock(config) for _ in range(config.n_decoder_layers))
         self.queries = nn.Parameter(torch.randn(1, config.horizon, d) * 0.02)
         self.action_out = nn.Linear(d, config.action_dim)
-        self._ensemble: tuple[Tensor, Tensor, Tensor] | None = None
 
     def _proprioception(self, obs: Batch) -> Tensor:
         """(B, D_s [+ D_p]) normalized current state."""
@@ -227,31 +226,3 @@ class ACTPolicy(Policy):
         proprio = self._proprioception(obs)
         z = torch.zeros(b, self.config.latent_dim, device=proprio.device, dtype=proprio.dtype)
         return self.unnormalize_action(self._decode(obs, proprio, z), obs["state"])
-
-    def reset(self) -> None:
-        super().reset()
-        self._ensemble = None
-
-    @torch.no_grad()
-    def select_action(self, obs: Batch, generator: torch.Generator | None = None) -> Tensor:
-        """(D_a,) action. With temporal ensembling a chunk is predicted every step and the action for
-        now is the weighted mean of every chunk's prediction for now, weight exp(-coeff * i) for the
-        i-th oldest; otherwise T_a actions are executed per chunk."""
-        coeff = self.config.temporal_ensemble_coeff
-        if coeff is None:
-            return super().select_action(obs, generator)
-        self._remember(obs)
-        chunk = self.predict_chunk(self.history_batch())[0]  # (T_p, D_a)
-        self.chunks_predicted += 1
-        ones = torch.ones(chunk.shape[0], device=chunk.device)
-        if self._ensemble is None:
-            mean, weight_sum, count = chunk, ones.clone(), ones.clone()
-        else:
-            mean, weight_sum, count = self._ensemble  # (T_p - 1, D_a), (T_p - 1,), (T_p - 1,)
-            weight = torch.exp(-coeff * count)
-            mean = (mean * weight_sum[:, None] + chunk[:-1] * weight[:, None]) / (weight_sum + weight)[:, None]
-            mean = torch.cat([mean, chunk[-1:]])
-            weight_sum = torch.cat([weight_sum + weight, ones[:1]])
-            count = torch.cat([count + 1, ones[:1]])
-        self._ensemble = (mean[1:], weight_sum[1:], count[1:])
-        return mean[0]

@@ -14,16 +14,15 @@ D_p = 10 privileged, D_a = 17 action; layouts in :mod:`doorpass.layout`), all in
       {"action": (B, T_p, D_a) float32,               # action[:, T_o - 1] is the current step's
        "action_is_pad": (B, T_p) bool}                # True where the window was edge-padded
 
-* **one observation** (``select_action``): the same keys without the B and T_o axes:
-  ``{"images": {camera: (3, H, W) uint8}, "state": (D_s,), "privileged": (D_p,)}``.
-
-Windows of this form come from :mod:`doorpass.data.windows`.
+Windows of this form come from :mod:`doorpass.data.windows`. A policy is stateless: the observation
+history, the action queue and ACT's temporal ensemble of a running episode live in
+:mod:`doorpass.runtime` (a :class:`doorpass.runtime.ChunkPredictor` behind a
+:class:`doorpass.runtime.PolicyAdapter`).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections import deque
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -45,7 +44,7 @@ class PolicyInputError(DoorpassError):
 
 
 class Policy(nn.Module, ABC):
-    """Base of every policy: normalization inside, chunked prediction, an action queue for control.
+    """Base of every policy: normalization inside, chunked prediction.
 
     Subclasses set ``config_class`` and implement :meth:`compute_loss` and :meth:`predict_chunk`.
     """
@@ -67,10 +66,6 @@ class Policy(nn.Module, ABC):
         if config.use_privileged:
             dims["privileged"] = config.privileged_dim
         self.normalizer = Normalizer(stats, dims, config.normalization)
-        self._history: deque[Batch] = deque(maxlen=config.n_obs_steps)
-        self._actions: deque[Tensor] = deque()
-        self.chunks_predicted = 0
-        """Chunks :meth:`select_action` has predicted since the policy was made (for latency accounting)."""
 
     @property
     def name(self) -> str:
@@ -91,40 +86,11 @@ class Policy(nn.Module, ABC):
     def normalize_action(self, action: Tensor, state: Tensor) -> Tensor:
         """(B, T_p, D_a) real actions -> the normalized targets the model learns; ``state`` (B, T_o,
         D_s) gives the current measured positions when ``config.relative_positions``."""
-        return self.normalizer.normalize("action", action - self._position_offset(state))
+        return self.normalizer.normalize("action", action - position_offset(self.config, state))
 
     def unnormalize_action(self, normalized: Tensor, state: Tensor) -> Tensor:
         """Inverse of :meth:`normalize_action`: (B, T_p, D_a) real, absolute actions."""
-        return self.normalizer.unnormalize("action", normalized) + self._position_offset(state)
-
-    def _position_offset(self, state: Tensor) -> Tensor:
-        """(B, 1, D_a): the current measured lift and joint positions where actions are relative, else 0."""
-        offset = torch.zeros(state.shape[0], 1, self.config.action_dim, device=state.device, dtype=state.dtype)
-        if self.config.relative_positions:
-            action_index, state_index = position_action_pairs()
-            offset[:, 0, list(action_index)] = state[:, -1, list(state_index)]
-        return offset
-
-    def reset(self) -> None:
-        """Forget the observation history and queued actions (call at the start of each episode)."""
-        self._history.clear()
-        self._actions.clear()
-
-    @torch.no_grad()
-    def select_action(self, obs: Batch, generator: torch.Generator | None = None) -> Tensor:
-        """(D_a,) action for one observation (no batch or time axis), real units.
-
-        Keeps the last T_o observations (the first one repeated at an episode's start) and a queue
-        of T_a actions: a new chunk is predicted only when the queue runs empty (with ``generator``
-        drawing its noise, as in :meth:`predict_chunk`).
-        """
-        self._remember(obs)
-        if not self._actions:
-            chunk = self.predict_chunk(self.history_batch(), generator)
-            self.chunks_predicted += 1
-            start = self.config.current_index
-            self._actions.extend(chunk[0, start : start + self.config.n_action_steps])
-        return self._actions.popleft()
+        return unnormalize_action(self.config, self.normalizer, normalized, state)
 
     def load_pretrained_encoders(self) -> None:
         """Fill every image backbone from ``config.encoder.pretrained_path`` when one is given
@@ -188,30 +154,22 @@ class Policy(nn.Module, ABC):
                 )
         return b
 
-    def _remember(self, obs: Batch) -> None:
-        if not self._history:
-            self._history.extend([obs] * self.config.n_obs_steps)
-        else:
-            self._history.append(obs)
 
-    def history_batch(self) -> dict[str, Any]:
-        """The remembered observations (the last T_o given to :meth:`select_action`, the first one
-        repeated at an episode's start) as a B = 1 observation batch on the policy's device."""
-        steps = list(self._history)
-        device = self.normalizer.state_offset.device
-        batch: dict[str, Any] = {
-            "state": torch.stack([torch.as_tensor(o["state"]) for o in steps])[None].to(device, torch.float32)
-        }
-        if self.config.use_privileged:
-            batch["privileged"] = torch.stack([torch.as_tensor(o["privileged"]) for o in steps])[None].to(
-                device, torch.float32
-            )
-        if self.config.cameras:
-            batch["images"] = {
-                camera: torch.stack([torch.as_tensor(o["images"][camera]) for o in steps])[None].to(device)
-                for camera in self.config.cameras
-            }
-        return batch
+def position_offset(config: PolicyConfig, state: Tensor) -> Tensor:
+    """(B, 1, D_a): the current measured lift and joint positions (from ``state`` (B, T, D_s), its
+    last step) where ``config.relative_positions``, else 0."""
+    offset = torch.zeros(state.shape[0], 1, config.action_dim, device=state.device, dtype=state.dtype)
+    if config.relative_positions:
+        action_index, state_index = position_action_pairs()
+        offset[:, 0, list(action_index)] = state[:, -1, list(state_index)]
+    return offset
+
+
+def unnormalize_action(config: PolicyConfig, normalizer: Normalizer, normalized: Tensor, state: Tensor) -> Tensor:
+    """(B, T_p, D_a) normalized chunk -> real, absolute actions; ``state`` (B, T, D_s) real units,
+    its last step the current one (read only when ``config.relative_positions``). The one
+    implementation of :meth:`Policy.unnormalize_action`, for runtimes that hold no policy."""
+    return normalizer.unnormalize("action", normalized) + position_offset(config, state)
 
 
 def _tensor(batch: Batch, key: str) -> Tensor:

@@ -39,11 +39,22 @@ class EncoderConfig:
     The paper gives no size; 90 % of each side is what diffusion_policy's image policies crop."""
     feature_dim: int | None = None
     """Per-camera feature size d_cam after a linear projection; ``None`` keeps the pooled backbone
-    output (512 for ResNet-18; the flattened feature map for the CNN)."""
+    output (512 for ResNet-18; the flattened feature map for the CNN; 2 K for keypoints)."""
+    spatial_softmax_keypoints: int | None = None
+    """K: pool the backbone's feature map into K keypoints instead (LeRobot's diffusion policy, K =
+    32): a 1x1 conv to K maps, a softmax over each map's positions, and each map's expected (x, y)
+    position in [-1, 1], so 2 K features per camera. ``None``: global average pooling (ResNet-18)
+    or flattening (small CNN). Diffusion policies only (ACT attends over the feature map itself)."""
     convnet_channels: tuple[int, ...] = (32, 64, 128, 128)
     """Channels of the stride-2 conv layers of the ``convnet`` backbone."""
     group_norm_groups: int = 16
     """Groups of the GroupNorm layers that replace BatchNorm (ResNet) or follow each conv (CNN)."""
+
+    def __post_init__(self) -> None:
+        if self.spatial_softmax_keypoints is not None and self.spatial_softmax_keypoints < 1:
+            raise ConfigError(
+                f"policy: encoder.spatial_softmax_keypoints must be >= 1, got {self.spatial_softmax_keypoints}"
+            )
 
 
 @dataclass
@@ -199,6 +210,10 @@ class ACTConfig(PolicyConfig):
         super().__post_init__()
         if self.n_obs_steps != 1:
             raise ConfigError("policy: ACT conditions on the current observation only (n_obs_steps: 1)")
+        if self.encoder.spatial_softmax_keypoints is not None:
+            raise ConfigError(
+                "policy: ACT attends over the camera feature maps; encoder.spatial_softmax_keypoints does not apply"
+            )
         if self.dim_model % self.n_heads:
             raise ConfigError(f"policy: dim_model ({self.dim_model}) must be divisible by n_heads ({self.n_heads})")
 

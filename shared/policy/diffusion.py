@@ -8,6 +8,7 @@ uniformly from the K-step schedule. Inference: DDIM from Gaussian noise in ``num
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import ClassVar
 
 import torch
@@ -84,11 +85,27 @@ class DiffusionPolicy(Policy):
         c = self.config
         # Drawn where the generator lives (a CPU generator may drive a policy on a GPU).
         noise_device = generator.device if generator is not None else cond.device
-        sample = torch.randn((b, c.horizon, c.action_dim), generator=generator, device=noise_device)
-        sample = sample.to(cond.device, cond.dtype)
+        noise = torch.randn((b, c.horizon, c.action_dim), generator=generator, device=noise_device)
+
+        def estimate(sample: Tensor, k: int) -> Tensor:
+            return self.noise_net(sample, torch.full((b,), k, device=cond.device, dtype=torch.long), cond)
+
+        chunk = self.denoise(noise.to(cond.device, cond.dtype), estimate, num_inference_steps)
+        return self.unnormalize_action(chunk, obs["state"])
+
+    def denoise(
+        self, noise: Tensor, estimate: Callable[[Tensor, int], Tensor], num_inference_steps: int | None = None
+    ) -> Tensor:
+        """DDIM (eta = 0) from ``noise`` (B, T_p, D_a) to a normalized (B, T_p, D_a) chunk.
+
+        ``estimate(sample, k)`` is the U-Net's output at step k for the chunk's conditioning (the
+        plain :meth:`ConditionalUnet1D.forward` here; the runtime's FiLM-split path in
+        :class:`doorpass.runtime.CachedTorchPredictor`); ``num_inference_steps`` as in
+        :meth:`predict_chunk`.
+        """
+        c = self.config
         steps = self.schedule.ddim_steps(num_inference_steps or c.num_inference_steps)
+        sample = noise
         for k, k_prev in zip(steps, steps[1:] + [-1]):
-            k_batch = torch.full((b,), k, device=cond.device, dtype=torch.long)
-            prediction = self.noise_net(sample, k_batch, cond)
-            sample = self.schedule.ddim_step(sample, prediction, k, k_prev, c.prediction_type, c.clip_sample)
-        return self.unnormalize_action(sample, obs["state"])
+            sample = self.schedule.ddim_step(sample, estimate(sample, k), k, k_prev, c.prediction_type, c.clip_sample)
+        return sample

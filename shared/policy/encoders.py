@@ -165,23 +165,53 @@ class ImageBackbone(nn.Module):
         return tuple(out.shape[1:])
 
 
+class GlobalAveragePool(nn.Module):
+    """(N, C, h, w) -> (N, C): the mean over positions."""
+
+    def forward(self, maps: Tensor) -> Tensor:
+        return maps.mean(dim=(2, 3))
+
+
+class SpatialSoftmax(nn.Module):
+    """(N, C, h, w) feature maps -> (N, 2 K) keypoints: a 1x1 conv to K maps, a softmax over each
+    map's h * w positions, then each map's expected position (x along w, y along h, both spanning
+    [-1, 1] from the first to the last row or column), as (x_1, y_1, ..., x_K, y_K)."""
+
+    def __init__(self, channels: int, keypoints: int, height: int, width: int) -> None:
+        super().__init__()
+        self.keypoints = nn.Conv2d(channels, keypoints, kernel_size=1)
+        y, x = torch.meshgrid(torch.linspace(-1, 1, height), torch.linspace(-1, 1, width), indexing="ij")
+        self.register_buffer("positions", torch.stack([x.flatten(), y.flatten()], dim=-1), persistent=False)
+
+    def forward(self, maps: Tensor) -> Tensor:
+        attention = self.keypoints(maps).flatten(2).softmax(dim=-1)  # (N, K, h * w)
+        return (attention @ self.positions).flatten(1)  # (N, K, 2) -> (N, 2 K)
+
+
 class CameraEncoder(nn.Module):
-    """(N, 3, H, W) uint8 -> (N, d_cam): backbone, then global average pooling (ResNet-18, as in
-    diffusion_policy) or flattening (small CNN, keeps where things are), then an optional projection."""
+    """(N, 3, H, W) uint8 -> (N, d_cam): backbone, then pooling, then an optional projection.
+
+    Pooling: spatial-softmax keypoints when ``spatial_softmax_keypoints`` is set (LeRobot), else
+    global average pooling (ResNet-18, as in diffusion_policy) or flattening (small CNN, keeps
+    where things are).
+    """
 
     def __init__(self, config: EncoderConfig, image_shape: tuple[int, int]) -> None:
         super().__init__()
         self.backbone = ImageBackbone(config)
         channels, height, width = self.backbone.output_shape(image_shape)
-        self.pool_globally = config.backbone == "resnet18"
-        pooled = channels if self.pool_globally else channels * height * width
+        if config.spatial_softmax_keypoints is not None:
+            self.pool: nn.Module = SpatialSoftmax(channels, config.spatial_softmax_keypoints, height, width)
+            pooled = 2 * config.spatial_softmax_keypoints
+        elif config.backbone == "resnet18":
+            self.pool, pooled = GlobalAveragePool(), channels
+        else:
+            self.pool, pooled = nn.Flatten(1), channels * height * width
         self.project = nn.Linear(pooled, config.feature_dim) if config.feature_dim is not None else nn.Identity()
         self.feature_dim = config.feature_dim if config.feature_dim is not None else pooled
 
     def forward(self, frames: Tensor, frames_per_crop: int = 1) -> Tensor:
-        maps = self.backbone(frames, frames_per_crop)
-        pooled = maps.mean(dim=(2, 3)) if self.pool_globally else maps.flatten(1)
-        return self.project(pooled)
+        return self.project(self.pool(self.backbone(frames, frames_per_crop)))
 
 
 class ObservationEncoder(nn.Module):

@@ -51,10 +51,32 @@ class FiLMResidualBlock(nn.Module):
         self.residual = nn.Conv1d(channels_in, channels_out, 1) if channels_in != channels_out else nn.Identity()
 
     def forward(self, x: Tensor, cond: Tensor) -> Tensor:
+        return self.modulate(x, self.film(cond))
+
+    def modulate(self, x: Tensor, film: Tensor) -> Tensor:
+        """(B, C_in, T), (B, 2 C_out) FiLM output (gain, then shift) -> (B, C_out, T)."""
         h = self.first(x)
-        scale, shift = self.film(cond)[:, :, None].chunk(2, dim=1)
+        scale, shift = film[:, :, None].chunk(2, dim=1)
         h = self.second((1 + scale) * h + shift)
         return h + self.residual(x)
+
+    def step_film(self, step_embed: Tensor, obs_cond_dim: int) -> Tensor:
+        """(B, D_k) step embedding -> (B, 2 C_out): the step's share of :attr:`film`, no bias.
+
+        FiLM is Linear(Mish(cat(step, obs))); Mish acts elementwise, so Mish(cat(s, o)) =
+        cat(Mish(s), Mish(o)), and a linear map of a concatenation is the sum of its maps of the
+        two parts with the other zeroed: the step share plus :meth:`observation_film` is the
+        whole FiLM output. Only affinity is used, so a LoRA-wrapped linear splits as exactly.
+        """
+        mish, linear = self.film
+        cond = torch.cat([mish(step_embed), step_embed.new_zeros(step_embed.shape[0], obs_cond_dim)], dim=-1)
+        return linear(cond) - linear(torch.zeros_like(cond))
+
+    def observation_film(self, obs_cond: Tensor, step_embed_dim: int) -> Tensor:
+        """(B, D_obs) observation features -> (B, 2 C_out): their share of :attr:`film`, bias
+        included (see :meth:`step_film`)."""
+        mish, linear = self.film
+        return linear(torch.cat([obs_cond.new_zeros(obs_cond.shape[0], step_embed_dim), mish(obs_cond)], dim=-1))
 
 
 class ConditionalUnet1D(nn.Module):
@@ -78,6 +100,8 @@ class ConditionalUnet1D(nn.Module):
     ) -> None:
         super().__init__()
         self.step_embedding = StepEmbedding(step_embed_dim)
+        self.step_embed_dim = step_embed_dim
+        self.obs_cond_dim = obs_cond_dim
         cond_dim = step_embed_dim + obs_cond_dim
 
         def block(c_in: int, c_out: int) -> FiLMResidualBlock:
@@ -98,19 +122,44 @@ class ConditionalUnet1D(nn.Module):
             ConvNormMish(down_dims[0], down_dims[0], kernel_size, n_groups), nn.Conv1d(down_dims[0], action_dim, 1)
         )
 
+    def blocks(self) -> list[FiLMResidualBlock]:
+        """The FiLM blocks in the order :meth:`forward_film` runs them: down, middle, up."""
+        down = [block for level in self.down for block in level]
+        up = [block for level in reversed(self.up) for block in level]
+        return [*down, *self.middle, *up]
+
     def forward(self, noisy_actions: Tensor, k: Tensor, obs_cond: Tensor) -> Tensor:
+        """The training path: FiLM on the concatenated step embedding and observation features."""
         cond = torch.cat([self.step_embedding(k), obs_cond], dim=-1)
+        return self.forward_film(noisy_actions, [block.film(cond) for block in self.blocks()])
+
+    def step_film(self, k: Tensor) -> list[Tensor]:
+        """(B,) steps -> per block (:meth:`blocks`) the (B, 2 C) step share of its FiLM output:
+        fixed per k, so inference computes it once per DDIM step at load time."""
+        embed = self.step_embedding(k)
+        return [block.step_film(embed, self.obs_cond_dim) for block in self.blocks()]
+
+    def observation_film(self, obs_cond: Tensor) -> list[Tensor]:
+        """(B, D_obs) -> per block the (B, 2 C) observation share of its FiLM output (bias
+        included): fixed over a chunk's denoising, so inference computes it once per chunk. The
+        sum of both shares is exactly what :meth:`forward` computes, up to float rounding."""
+        return [block.observation_film(obs_cond, self.step_embed_dim) for block in self.blocks()]
+
+    def forward_film(self, noisy_actions: Tensor, film: list[Tensor]) -> Tensor:
+        """(B, T_p, D_a) noisy actions and every block's (B, 2 C) FiLM output, in :meth:`blocks`
+        order -> (B, T_p, D_a) prediction."""
+        films = iter(film)
         x = noisy_actions.transpose(1, 2)  # (B, D_a, T_p)
         skips = []
         for level, (first, second) in enumerate(self.down):
-            x = second(first(x, cond), cond)
+            x = second.modulate(first.modulate(x, next(films)), next(films))
             if level < len(self.downsample):
                 skips.append(x)
                 x = self.downsample[level](x)
         for module in self.middle:
-            x = module(x, cond)
+            x = module.modulate(x, next(films))
         for level in reversed(range(len(self.up))):
             first, second = self.up[level]
             x = torch.cat([self.upsample[level](x), skips.pop()], dim=1)
-            x = second(first(x, cond), cond)
+            x = second.modulate(first.modulate(x, next(films)), next(films))
         return self.head(x).transpose(1, 2)

@@ -2,16 +2,17 @@
 
 The environment (``doorpass/DoorPass-v0``, or a robot speaking its layout) hands out one
 (H, W, 3) uint8 frame per camera, the (20,) state and, through ``info["privileged"]``, the (10,)
-privileged state. A policy takes one observation ``{"images": {camera: (3, H, W) uint8},
-"state": (20,), "privileged": (10,)}`` per control step (:mod:`doorpass.policy.base`), keeps the
-last T_o of them (the first repeated at an episode's start, exactly as training windows are
-edge-padded) and executes T_a actions of each predicted chunk. :class:`PolicyAdapter` converts
-both ways and clamps the action to the robot's limits.
+privileged state. A :class:`doorpass.runtime.ChunkPredictor` takes one observation ``{"images":
+{camera: (3, H, W) uint8}, "state": (20,), "privileged": (10,)}`` per control step, keeps the last
+T_o of them (the first repeated at an episode's start, exactly as training windows are
+edge-padded) and predicts chunks; :class:`PolicyAdapter` converts both ways, executes T_a actions
+of each chunk and clamps them to the robot's limits.
 """
 
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Mapping
 
 import numpy as np
@@ -19,9 +20,9 @@ import torch
 
 from doorpass.errors import DoorpassError
 from doorpass.layout import STATE_NAMES
-from doorpass.policy.base import Policy
 from doorpass.policy.config import PolicyConfig
-from doorpass.runtime.predictor import PolicyModeError
+from doorpass.runtime.ensemble import TemporalEnsemble
+from doorpass.runtime.predictor import ChunkPredictor
 
 
 class PolicyFitError(DoorpassError):
@@ -31,19 +32,20 @@ class PolicyFitError(DoorpassError):
 def policy_observation(
     config: PolicyConfig, observation: Mapping[str, np.ndarray], privileged: np.ndarray | None
 ) -> dict[str, object]:
-    """One policy observation (no batch or time axis) from one environment observation.
+    """One policy observation (no batch or time axis) from one environment observation; a copy, so
+    the environment may reuse its buffers while a predictor keeps the observation.
 
     ``observation``: ``{camera: (H, W, 3) uint8, "state": (20,) float32}``; ``privileged``: (10,)
     float32 (``info["privileged"]``), needed only when ``config.use_privileged``.
     """
-    result: dict[str, object] = {"state": torch.as_tensor(np.asarray(observation["state"], dtype=np.float32))}
+    result: dict[str, object] = {"state": torch.tensor(np.asarray(observation["state"], dtype=np.float32))}
     if config.use_privileged:
         if privileged is None:
             raise PolicyFitError("the policy conditions on the privileged state, and none was given")
-        result["privileged"] = torch.as_tensor(np.asarray(privileged, dtype=np.float32))
+        result["privileged"] = torch.tensor(np.asarray(privileged, dtype=np.float32))
     if config.cameras:
         result["images"] = {
-            camera: torch.from_numpy(np.ascontiguousarray(observation[camera])).permute(2, 0, 1)
+            camera: torch.tensor(np.asarray(observation[camera], dtype=np.uint8)).permute(2, 0, 1)
             for camera in config.cameras
         }
     return result
@@ -69,30 +71,39 @@ def check_fits(config: PolicyConfig, cameras: Mapping[str, tuple[int, ...]], sta
 
 
 class PolicyAdapter:
-    """Drives a robot (simulated or real) with an eval-mode policy, one control step at a time.
+    """Drives a robot (simulated or real) with a chunk predictor, one control step at a time.
+
+    Every step's observation goes to the predictor once (:meth:`ChunkPredictor.observe`); a chunk
+    is predicted when the queue of T_a actions (from ``config.current_index``) runs empty, and the
+    predictor is told after each step how many observations away the next chunk is
+    (:meth:`ChunkPredictor.prepare`); ACT with ``temporal_ensemble_coeff`` predicts every step
+    (:class:`TemporalEnsemble` averages the overlapping chunks). Every action is clamped to the
+    robot's limits.
 
     Args:
-        policy: a policy in eval mode (:func:`doorpass.runtime.load_for_inference` gives one).
+        predictor: the model (:func:`doorpass.runtime.load_predictor` gives one).
         action_low, action_high: (17,) bounds every action is clamped to.
     """
 
-    def __init__(self, policy: Policy, action_low: np.ndarray, action_high: np.ndarray) -> None:
-        if policy.training:
-            raise PolicyModeError(
-                "the policy is in training mode (random crops, dropout): load it with "
-                "doorpass.runtime.load_for_inference or call policy.eval()"
-            )
-        self.policy = policy
+    def __init__(self, predictor: ChunkPredictor, action_low: np.ndarray, action_high: np.ndarray) -> None:
+        self.predictor = predictor
+        self.config = predictor.config
         self.low = np.asarray(action_low, dtype=np.float32)
         self.high = np.asarray(action_high, dtype=np.float32)
         self.generator = torch.Generator()
         """CPU generator of the diffusion noise, re-seeded by :meth:`reset`."""
+        coeff = getattr(self.config, "temporal_ensemble_coeff", None)
+        self.ensemble = TemporalEnsemble(coeff) if coeff is not None else None
+        self._queue: deque[np.ndarray] = deque()
         self.chunk_seconds: list[float] = []
-        """Wall time of every control step that predicted a new chunk, this episode, s."""
+        """Wall time of every control step that predicted a new chunk (its observe included), this episode, s."""
 
     def reset(self, seed: int) -> None:
         """Start an episode: forget the history and queued actions, seed the sampling noise."""
-        self.policy.reset()
+        self.predictor.reset()
+        self._queue.clear()
+        if self.ensemble is not None:
+            self.ensemble.reset()
         self.generator.manual_seed(seed)
         self.chunk_seconds = []
 
@@ -101,14 +112,17 @@ class PolicyAdapter:
 
         ``observation`` and ``privileged`` as in :func:`policy_observation`.
         """
-        if self.policy.training:
-            raise PolicyModeError("the policy was switched to training mode during an episode")
-        obs = policy_observation(self.policy.config, observation, privileged)
-        chunks = self.policy.chunks_predicted
         started = time.perf_counter()
-        action = self.policy.select_action(obs, self.generator)
-        if self.policy.chunks_predicted != chunks:
+        self.predictor.observe(policy_observation(self.config, observation, privileged))
+        now = self.config.current_index
+        if self.ensemble is not None:
+            action = self.ensemble.update(self.predictor.predict(self.generator)[now:])
             self.chunk_seconds.append(time.perf_counter() - started)
-        return np.clip(action.detach().to("cpu", torch.float32).numpy(), self.low, self.high)
-
-
+        else:
+            if not self._queue:
+                chunk = self.predictor.predict(self.generator)
+                self._queue.extend(chunk[now : now + self.config.n_action_steps])
+                self.chunk_seconds.append(time.perf_counter() - started)
+            action = self._queue.popleft()
+            self.predictor.prepare(len(self._queue) + 1)
+        return np.clip(action, self.low, self.high)

@@ -1,4 +1,4 @@
-"""Loading a trained policy for inference: always its EMA weights, always in eval mode."""
+"""Loading a trained policy for inference (always its EMA weights, always in eval mode) and its predictor."""
 
 from __future__ import annotations
 
@@ -11,6 +11,10 @@ from doorpass.errors import ConfigError
 from doorpass.policy.base import Policy
 from doorpass.policy.checkpoint import CheckpointError, load_policy, read_policy_info
 from doorpass.policy.config import PolicyConfig
+from doorpass.policy.diffusion import DiffusionPolicy
+from doorpass.runtime.cached import CachedTorchPredictor
+from doorpass.runtime.deployment import is_deployment
+from doorpass.runtime.predictor import ChunkPredictor, TorchPredictor
 
 
 def inference_config(directory: str | os.PathLike[str], num_inference_steps: int | None = None) -> PolicyConfig:
@@ -40,3 +44,26 @@ def load_for_inference(
     policy = load_policy(directory, expect=config, weights="ema", device=device)
     policy.requires_grad_(False)
     return policy.eval()
+
+
+def load_predictor(
+    directory: str | os.PathLike[str],
+    num_inference_steps: int | None = None,
+    device: str | torch.device = "cpu",
+) -> ChunkPredictor:
+    """The fastest exact torch predictor of checkpoint ``directory``: a diffusion policy gets
+    :class:`CachedTorchPredictor` (each frame encoded at most once, FiLM split), any other policy (ACT)
+    :class:`TorchPredictor`. Arguments as in :func:`load_for_inference`.
+
+    A deployment artifact folder (``deployment.json``, :mod:`doorpass.runtime.deployment`) gets an
+    :class:`doorpass.runtime.onnx_predictor.OnnxPredictor` instead: on the CPU, with the DDIM steps
+    it was exported with (``num_inference_steps`` may only repeat them).
+    """
+    if is_deployment(directory):
+        from doorpass.runtime.onnx_predictor import load_onnx_predictor  # ONNX Runtime only when needed
+
+        return load_onnx_predictor(directory, num_inference_steps, device)
+    policy = load_for_inference(directory, num_inference_steps, device)
+    if isinstance(policy, DiffusionPolicy):
+        return CachedTorchPredictor(policy)
+    return TorchPredictor(policy)

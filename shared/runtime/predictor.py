@@ -25,6 +25,19 @@ class PolicyModeError(DoorpassError):
     """A policy in training mode (random crops, dropout, raw weights) was handed to inference."""
 
 
+class NoObservationError(DoorpassError):
+    """A chunk was asked for before any observation of the episode."""
+
+
+def require_eval(policy: Policy) -> None:
+    """Raise :class:`PolicyModeError` unless ``policy`` is in eval mode."""
+    if policy.training:
+        raise PolicyModeError(
+            "the policy is in training mode (random crops, dropout): load it with "
+            "doorpass.runtime.load_for_inference or call policy.eval()"
+        )
+
+
 class ChunkPredictor(ABC):
     """T_o-step observation history -> (T_p, D_a) action chunk, real units.
 
@@ -42,12 +55,20 @@ class ChunkPredictor(ABC):
         """Add one control step's observation (no batch or time axis), as
         :func:`doorpass.runtime.policy_observation` builds it: ``{"images": {camera: (3, H, W)
         uint8}, "state": (D_s,) float32, "privileged": (D_p,) float32}``. The first observation
-        after :meth:`reset` stands for the T_o - 1 steps before it too, as training pads windows."""
+        after :meth:`reset` stands for the T_o - 1 steps before it too, as training pads windows.
+        The predictor may keep the observation's tensors until they leave the window: do not
+        change them afterwards."""
 
     @abstractmethod
     def predict(self, generator: torch.Generator | None = None) -> np.ndarray:
         """(T_p, D_a) float32 chunk for the last T_o observations; row ``config.current_index`` is
         the action for the latest observation. ``generator`` (CPU) draws any sampling noise."""
+
+    def prepare(self, observations_ahead: int) -> None:
+        """Do now what of the next chunk the observations so far allow, given that :meth:`predict`
+        comes after ``observations_ahead`` more :meth:`observe` calls (0: before any), so that
+        work leaves the moment the chunk is waited for. A hint: :meth:`predict` returns the same
+        chunk whether or not, or however wrongly, it was given; the default does nothing."""
 
 
 class TorchPredictor(ChunkPredictor):
@@ -58,11 +79,7 @@ class TorchPredictor(ChunkPredictor):
     """
 
     def __init__(self, policy: Policy) -> None:
-        if policy.training:
-            raise PolicyModeError(
-                "the policy is in training mode (random crops, dropout): load it with "
-                "doorpass.runtime.load_for_inference or call policy.eval()"
-            )
+        require_eval(policy)
         self.policy = policy
         self.config = policy.config
         self._history: deque[Mapping[str, Any]] = deque(maxlen=policy.config.n_obs_steps)
@@ -78,10 +95,9 @@ class TorchPredictor(ChunkPredictor):
 
     @torch.no_grad()
     def predict(self, generator: torch.Generator | None = None) -> np.ndarray:
-        if self.policy.training:
-            raise PolicyModeError("the policy was switched to training mode during an episode")
+        require_eval(self.policy)
         if not self._history:
-            raise DoorpassError("predict() before any observe(): there is no observation to act on")
+            raise NoObservationError("predict() before any observe(): there is no observation to act on")
         chunk = self.policy.predict_chunk(self.history_batch(), generator)[0]
         return chunk.detach().to("cpu", torch.float32).numpy()
 

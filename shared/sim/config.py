@@ -53,7 +53,7 @@ class StartPoseConfig:
 
 @dataclass
 class DoorConfig:
-    """Nominal door physics (REFERENCE.md values); the randomization draws around these."""
+    """Nominal door physics (sources in docs/simulation.md); the randomization draws around these."""
 
     mass: float = 25.0
     """Leaf mass, kg."""

@@ -47,7 +47,8 @@ RM65_JOINTS: tuple[ArmJointSpec, ...] = (
     ArmJointSpec((0, 0, 0), (-HALF_PI, 0, 0), 2.233, 10, 3.92, 150, 6, 0.05, 0.5),
     ArmJointSpec((0, -0.144, 0), (HALF_PI, 0, 0), 6.28, 10, 3.92, 100, 4, 0.05, 0.3),
 )
-"""RM65 kinematics and limits (REFERENCE.md); gains and masses are this model's choices."""
+"""RM65 kinematics and limits (RealMan's Apache-2.0 URDF in ``ros2_rm_robot``; docs/robot-interface.md);
+gains and masses are this model's choices."""
 
 JOINT_FRICTION_DAMPING = 0.5
 """Passive viscous damping of every arm joint (gearbox losses), N·m·s/rad."""

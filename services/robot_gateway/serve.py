@@ -1,0 +1,61 @@
+"""``doorpass gateway serve``: serve a model to one robot over zenoh until stopped (SIGINT, SIGTERM)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from doorpass.services.robot_gateway.gateway import Gateway, GatewayConfig
+from doorpass.services.robot_gateway.models import ModelSource, ModelSpec
+from doorpass.tracking import resolve_tracking_uri
+from doorpass.wire import DEFAULT_GATEWAY_ENDPOINT, SessionConfig, check_robot_id
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Handler of ``doorpass gateway serve``; returns the summary once stopped."""
+    robot_id = check_robot_id(args.robot)
+    spec = ModelSpec.parse(args.model)
+    tracking_uri = resolve_tracking_uri(args.tracking_uri) if spec.alias is not None else ""
+    session = SessionConfig(
+        listen=tuple(args.listen or ()),
+        connect=tuple(args.connect or ()),
+        file=args.config,
+        default_listen=(DEFAULT_GATEWAY_ENDPOINT,),
+    )
+    config = GatewayConfig(robot_id, session, watchdog_ms=args.watchdog_ms, poll_alias_s=args.poll_alias_s)
+    started = time.perf_counter()
+    stop = threading.Event()
+    with tempfile.TemporaryDirectory(prefix="doorpass-gateway-") as scratch:
+        gateway = Gateway(config, ModelSource(spec, tracking_uri, Path(scratch)))
+        gateway.open()
+        try:
+            model = gateway.status()["model"]
+            print(
+                f"gateway: serving {model['name']} (version {model['version']}) to robot {robot_id} "
+                f"on {session.describe()}",
+                file=sys.stderr,
+                flush=True,
+            )
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(signum, lambda *_: stop.set())
+            gateway.serve(stop)
+            status = gateway.status()
+        finally:
+            gateway.close()
+    return {
+        "robot": robot_id,
+        "model_uri": args.model,
+        "model_version": status["model"]["version"],
+        "observations": status["observations"],
+        "chunks_sent": status["chunks_sent"],
+        "safe_stops_sent": status["safe_stops_sent"],
+        "rejected": status["rejected_total"],
+        "latency_ms": status["latency_ms"],
+        "seconds": time.perf_counter() - started,
+    }

@@ -1,0 +1,217 @@
+"""Episodes of the simulated robot: an observation every control step, the gateway's chunks executed.
+
+Seeding is the evaluator's: episode ``index`` of evaluation seed ``seed`` is the scene
+``scene_seed(seed, index)``, and the observation tells the gateway to seed the policy's sampling
+noise with the same number when the episode starts, so stepped episodes repeat ``doorpass eval``'s.
+
+* **stepped**: the robot asks for a chunk when it has no action left for this step and waits for
+  the chunk that answers that observation; simulated time stands still meanwhile.
+* **realtime**: the robot steps at the control rate on the wall clock. It asks for the next chunk
+  while the current one still has as many steps left as the chunk latency it has seen (plus one),
+  so the next chunk arrives before the current one runs out whenever the policy computes a chunk
+  in less than the chunk's execution time. A chunk answering observation j gives the actions of
+  steps j, j+1, ...; the robot executes those of the steps still ahead. With no action for a step
+  it holds (:func:`doorpass.wire.hold_action`).
+"""
+
+from __future__ import annotations
+
+import math
+import secrets
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from doorpass.errors import DoorpassError
+from doorpass.robot_sim.link import RobotLink, RobotLinkError
+from doorpass.seeding import scene_seed
+from doorpass.wire import ActionChunk, EpisodeMark, Observation, hold_action
+
+REQUEST_RETRY_S = 1.0
+"""Realtime: ask again when a request has gone unanswered this long."""
+
+
+class SimRobotError(DoorpassError):
+    """The simulated robot cannot run as asked (the served model reads what the world cannot give)."""
+
+
+@dataclass
+class EpisodeResult:
+    """One episode as the robot saw it (JSON-ready through :meth:`to_json`); the first fields are
+    those of the evaluator's episode outcome."""
+
+    index: int
+    scene_seed: int
+    success: bool
+    failure: str | None
+    handle_turned: bool
+    unlatched: bool
+    max_door_angle: float
+    passed: bool
+    seconds: float
+    """Simulated time until the episode ended, s."""
+    breaking_contact: str | None
+    chunks: int = 0
+    """Chunks executed (realtime: received and used)."""
+    safe_stops: int = 0
+    held_steps: int = 0
+    """Steps with no action of a chunk, when the robot held (realtime)."""
+    late_steps: int = 0
+    """Realtime steps that started behind the wall clock (the simulation was slower than real time)."""
+    latency_s: list[float] = field(default_factory=list)
+    """Observation published -> the chunk answering it received, s."""
+
+    def to_json(self) -> dict[str, Any]:
+        result = asdict(self)
+        del result["latency_s"]
+        return result
+
+
+class SimRobot:
+    """The world ``env`` (a :class:`doorpass.sim.env.DoorPassEnv`) as robot ``link.keys.robot_id``.
+
+    Args:
+        link: an open :class:`RobotLink`.
+        env: the environment, rendering the cameras the served model reads.
+        wait_s: stepped mode: how long to wait for a chunk before giving up.
+    """
+
+    def __init__(self, link: RobotLink, env: Any, wait_s: float) -> None:
+        self.link = link
+        self.env = env
+        self.wait_s = wait_s
+        self.session = secrets.randbits(62) + 1
+        """This run's robot session (a new one every start)."""
+        self._seq = 0
+        self.low, self.high = env.action_space.low, env.action_space.high
+        self.period_s = 1.0 / env.config.control.control_hz
+
+    def run_episode(self, evaluation_seed: int, index: int, realtime: bool) -> EpisodeResult:
+        """Episode ``index`` of evaluation ``evaluation_seed``."""
+        seed = scene_seed(evaluation_seed, index)
+        observation, info = self.env.reset(seed=seed)
+        self._drain()
+        result = EpisodeResult(index, seed, False, None, False, False, 0.0, False, 0.0, None)
+        run = self._realtime if realtime else self._stepped
+        info = run(result, EpisodeMark(index, seed, 0), observation, info)
+        result.success = bool(info["success"])
+        result.failure = info["failure"]
+        result.handle_turned = bool(info["handle_turned"])
+        result.unlatched = bool(info["unlatched"])
+        result.max_door_angle = float(info["max_door_angle"])
+        result.passed = bool(info["passed"])
+        result.seconds = float(info["time"])
+        result.breaking_contact = info["stats"].get("breaking_contact")
+        return result
+
+    # ------------------------------------------------------------------ stepped
+
+    def _stepped(self, result: EpisodeResult, mark: EpisodeMark, observation, info) -> dict[str, Any]:
+        plan: list[np.ndarray] = []
+        step = 0
+        while True:
+            request = not plan
+            seq, published = self._publish(EpisodeMark(mark.id, mark.seed, step), request, observation, info)
+            if request:
+                chunk, arrival = self._answer_to(seq)
+                result.latency_s.append(arrival - published)
+                result.chunks += 1
+                plan = list(chunk.actions)
+            action = np.clip(plan.pop(0), self.low, self.high)
+            observation, _, terminated, truncated, info = self.env.step(action)
+            step += 1
+            if terminated or truncated:
+                return info
+
+    def _answer_to(self, seq: int) -> tuple[ActionChunk, float]:
+        """The chunk answering observation ``seq`` (safe stops and older answers are passed over)."""
+        deadline = time.monotonic() + self.wait_s
+        while (left := deadline - time.monotonic()) > 0:
+            received = self.link.next_chunk(left)
+            if received is None:
+                break
+            chunk, arrival = received
+            answers = chunk.answers
+            if not chunk.safe_stop and answers is not None and answers.session == self.session and answers.seq == seq:
+                return chunk, arrival
+        raise RobotLinkError(f"no chunk answered observation {seq} within {self.wait_s:g} s")
+
+    # ------------------------------------------------------------------ realtime
+
+    def _realtime(self, result: EpisodeResult, mark: EpisodeMark, observation, info) -> dict[str, Any]:
+        plan: dict[int, np.ndarray] = {}
+        plan_seq = -1
+        published: dict[int, float] = {}
+        outstanding: tuple[int, float] | None = None
+        last_action: np.ndarray | None = None
+        chunk_rows = 1
+        step = 0
+        start = time.perf_counter()
+        while True:
+            while (received := self.link.next_chunk(0)) is not None:
+                chunk, arrival = received
+                answers = chunk.answers
+                if chunk.safe_stop:
+                    plan = {}  # the gateway lost us: hold until a new chunk comes
+                    result.safe_stops += 1
+                    continue
+                if answers is None or answers.session != self.session or answers.episode != mark.id:
+                    continue
+                if answers.seq in published:
+                    result.latency_s.append(arrival - published[answers.seq])
+                if outstanding is not None and answers.seq >= outstanding[0]:
+                    outstanding = None
+                if answers.seq > plan_seq:
+                    plan = {answers.step + i: row for i, row in enumerate(chunk.actions)}
+                    plan_seq, chunk_rows = answers.seq, len(chunk.actions)
+                    result.chunks += 1
+            left = sum(1 for s in plan if s >= step)
+            lead = min(chunk_rows, self._latency_steps(result.latency_s) + 1)
+            expired = outstanding is not None and time.perf_counter() - outstanding[1] > REQUEST_RETRY_S
+            request = (outstanding is None and left <= lead) or expired
+            seq, sent = self._publish(EpisodeMark(mark.id, mark.seed, step), request, observation, info)
+            published[seq] = sent
+            if request:
+                outstanding = (seq, sent)
+            if step in plan:
+                last_action = plan[step]
+                action = last_action
+            else:
+                action = hold_action(observation["state"], last_action)
+                result.held_steps += 1
+            observation, _, terminated, truncated, info = self.env.step(np.clip(action, self.low, self.high))
+            step += 1
+            if terminated or truncated:
+                return info
+            delay = start + step * self.period_s - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                result.late_steps += 1
+
+    def _latency_steps(self, latency_s: list[float]) -> int:
+        """Control steps the newest chunks took to arrive (the worst of the last five)."""
+        if not latency_s:
+            return 0
+        return math.ceil(max(latency_s[-5:]) / self.period_s)
+
+    # ------------------------------------------------------------------ both
+
+    def _publish(self, mark: EpisodeMark, request: bool, observation, info) -> tuple[int, float]:
+        """Publish one observation; returns its sequence number and ``time.perf_counter()`` at sending."""
+        seq = self._seq
+        self._seq += 1
+        images = {camera: observation[camera] for camera in self.env.cameras}
+        message = Observation(
+            self.link.keys.robot_id, self.session, seq, time.time_ns(), mark, request,
+            observation["state"], info["privileged"], images,
+        )
+        sent = time.perf_counter()
+        self.link.publish(message)
+        return seq, sent
+
+    def _drain(self) -> None:
+        while self.link.next_chunk(0) is not None:
+            pass

@@ -1,0 +1,81 @@
+"""``doorpass robot sim`` against a real gateway: its stepped episodes are the evaluator's, exactly."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from doorpass.runtime import PolicyAdapter, load_predictor
+from doorpass.services.evaluator.episodes import run_policy_episode
+from doorpass.sim.env import DoorPassEnv
+from wire_support import GatewayProcess, doorpass_command, endpoint, quiet_env, save_tiny_model
+
+ROBOT = "sim-test"
+SEED = 1_000_000
+EPISODES = 2
+SIM = ["episode.time_limit=3", "images.height=24", "images.width=32"]
+"""Short episodes, and frames of the tiny visual model's size."""
+
+
+@pytest.fixture(scope="module", params=["state", "diffusion"])
+def served(request, tmp_path_factory):
+    """A gateway on a tiny model: ``state`` (no cameras) or ``diffusion`` (three 24x32 cameras)."""
+    folder = tmp_path_factory.mktemp("robot_sim")
+    model = save_tiny_model(folder / "model", request.param, seed=2)  # a seed whose episodes outlast one chunk
+    gateway = GatewayProcess(model, ROBOT, folder)
+    try:
+        gateway.wait_ready()
+        yield model, gateway
+    finally:
+        gateway.kill()
+
+
+def _robot_sim(gateway: GatewayProcess, *extra: str) -> dict:
+    args = ["robot", "sim", "--connect", endpoint(gateway.port), "--robot", ROBOT, "--episodes", str(EPISODES),
+            "--seed", str(SEED), *[a for o in SIM for a in ("--set", o)], *extra, "--json"]
+    done = subprocess.run(doorpass_command(args), env=quiet_env(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_stepped_episodes_over_zenoh_are_the_evaluators_in_process_episodes(served):
+    model, gateway = served
+    summary = _robot_sim(gateway)
+    predictor = load_predictor(model)
+    env = DoorPassEnv("paper", "nominal", tuple(SIM), cameras=tuple(predictor.config.cameras))
+    adapter = PolicyAdapter(predictor, env.action_space.low, env.action_space.high)
+    try:
+        expected = [run_policy_episode(env, adapter, SEED, index).to_json() for index in range(EPISODES)]
+    finally:
+        env.close()
+    for outcome, reference in zip(summary["outcomes"], expected, strict=True):
+        keys = [k for k in reference if k != "chunk_seconds"]
+        assert {k: outcome[k] for k in keys} == {k: reference[k] for k in keys}
+        assert outcome["chunks"] == len(reference["chunk_seconds"])
+    assert sum(o["chunks"] for o in summary["outcomes"]) > EPISODES, "some episode must run on more than one chunk"
+    assert summary["episodes"] == EPISODES and summary["mode"] == "stepped"
+    assert summary["successes"] == sum(r["success"] for r in expected)
+    assert summary["success_rate"] == summary["successes"] / EPISODES
+    latency = summary["latency_ms"]
+    assert latency["count"] == sum(o["chunks"] for o in summary["outcomes"]) and latency["p50"] <= latency["p99"]
+    assert summary["model"]["name"] == "model"
+
+
+def test_realtime_episodes_run_on_the_wall_clock_and_report_their_latency(served):
+    _, gateway = served
+    summary = _robot_sim(gateway, "--realtime")
+    assert summary["mode"] == "realtime" and summary["episodes"] == EPISODES
+    for outcome in summary["outcomes"]:
+        assert outcome["chunks"] >= 1
+    assert summary["latency_ms"]["count"] >= EPISODES
+
+
+def test_a_robot_with_no_gateway_says_so(tmp_path):
+    args = ["robot", "sim", "--connect", "tcp/127.0.0.1:9", "--robot", "nobody", "--wait-s", "1"]
+    done = subprocess.run(doorpass_command(args), env=quiet_env(), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "error: no gateway serves robot 'nobody' (connect tcp/127.0.0.1:9) after 1 s"
+    ]
