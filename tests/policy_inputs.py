@@ -88,3 +88,19 @@ def episode_batch(config: PolicyConfig, steps: int = 48) -> tuple[dict[str, obje
         }
     stats = {key: FeatureStats.from_array(getattr(episode, key)) for key in ("state", "action", "privileged")}
     return batch, stats
+
+
+def random_observations(config: PolicyConfig, steps: int, seed: int) -> list[dict[str, object]]:
+    """``steps`` observations as :func:`doorpass.runtime.policy_observation` builds them (state and
+    privileged drawn around 0, random uint8 frames), drawn from ``seed``."""
+    g = torch.Generator().manual_seed(seed)
+    episode = []
+    for _ in range(steps):
+        obs: dict[str, object] = {"state": torch.randn(20, generator=g) * 0.5}
+        if config.use_privileged:
+            obs["privileged"] = torch.randn(10, generator=g) * 0.5
+        if config.cameras:
+            shape = (3, *config.image_shape)
+            obs["images"] = {c: torch.randint(0, 256, shape, generator=g, dtype=torch.uint8) for c in config.cameras}
+        episode.append(obs)
+    return episode

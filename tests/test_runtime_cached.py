@@ -14,7 +14,7 @@ from doorpass.policy.encoders import CameraEncoder
 from doorpass.policy.lora import LoraSettings, add_lora
 from doorpass.runtime import CachedTorchPredictor, PolicyAdapter, TorchPredictor
 from doorpass.runtime.cached import PolicyKindError
-from policy_inputs import random_batch, random_stats, tiny
+from policy_inputs import random_batch, random_observations, random_stats, tiny
 
 torch.set_num_threads(1)
 
@@ -38,18 +38,8 @@ def _policy(config, seed: int = 0):
 
 
 def _observations(config, seed: int) -> list[dict[str, object]]:
-    """An episode of observations as :func:`doorpass.runtime.policy_observation` builds them."""
-    g = torch.Generator().manual_seed(seed)
-    steps = []
-    for _ in range(EPISODE_STEPS):
-        obs: dict[str, object] = {"state": torch.randn(20, generator=g) * 0.5}
-        if config.use_privileged:
-            obs["privileged"] = torch.randn(10, generator=g) * 0.5
-        if config.cameras:
-            shape = (3, *config.image_shape)
-            obs["images"] = {c: torch.randint(0, 256, shape, generator=g, dtype=torch.uint8) for c in config.cameras}
-        steps.append(obs)
-    return steps
+    """An episode of EPISODE_STEPS observations."""
+    return random_observations(config, EPISODE_STEPS, seed)
 
 
 @pytest.mark.parametrize("kind", ["diffusion", "state", "state-relative"])

@@ -22,9 +22,9 @@ from doorpass.policy.checkpoint import save_policy
 from doorpass.policy.lora import LoraSettings, add_lora
 from doorpass.runtime import TorchPredictor, load_for_inference, load_predictor
 from doorpass.runtime.deployment import INFO_FILE, DeploymentError, read_deployment
-from doorpass.runtime.export import Calibration, ExportError, export_deployment
+from doorpass.runtime.export import Calibration, export_deployment
 from doorpass.runtime.onnx_predictor import OnnxPredictor, load_onnx_predictor
-from policy_inputs import SMALL_VISUAL, TINY_UNET, random_stats, tiny
+from policy_inputs import SMALL_VISUAL, TINY_UNET, random_observations, random_stats, tiny
 from train_support import write_store
 
 torch.set_num_threads(1)
@@ -71,20 +71,6 @@ def _trained_checkpoint(folder: Path, config, windows: WindowDataset, steps: int
     return folder
 
 
-def _episode(config, steps: int, seed: int) -> list[dict[str, object]]:
-    g = torch.Generator().manual_seed(seed)
-    episode = []
-    for _ in range(steps):
-        obs: dict[str, object] = {"state": torch.randn(20, generator=g) * 0.5}
-        if config.use_privileged:
-            obs["privileged"] = torch.randn(10, generator=g) * 0.5
-        if config.cameras:
-            shape = (3, *config.image_shape)
-            obs["images"] = {c: torch.randint(0, 256, shape, generator=g, dtype=torch.uint8) for c in config.cameras}
-        episode.append(obs)
-    return episode
-
-
 def _chunks(predictor, episode, seed: int) -> list[np.ndarray]:
     """A chunk after every observation of ``episode``, noise from one seeded generator."""
     predictor.reset()
@@ -111,7 +97,7 @@ def test_fp32_artifacts_give_the_pytorch_models_chunks(tmp_path, kind):
     assert len(set(info.encoders.values())) == (1 if shared else len(config.cameras))
     predictor = load_predictor(info.path)  # the deployment-folder dispatch
     assert isinstance(predictor, OnnxPredictor) and predictor.precision == "fp32"
-    episode = _episode(config, steps=5, seed=1)
+    episode = random_observations(config, steps=5, seed=1)
     ours = _chunks(predictor, episode, seed=3)
     theirs = _chunks(TorchPredictor(load_for_inference(checkpoint)), episode, seed=3)
     assert ours[0].shape == (config.horizon, config.action_dim) and ours[0].dtype == np.float32
@@ -131,7 +117,7 @@ def test_lora_adapters_are_merged_into_the_exported_graphs(tmp_path):
                 parameter.normal_(0, 0.05)
     save_policy(tmp_path / "checkpoint", policy.eval())
     info = export_deployment(tmp_path / "checkpoint", tmp_path / "deployment", "fp32")
-    episode = _episode(config, steps=3, seed=2)
+    episode = random_observations(config, steps=3, seed=2)
     ours = _chunks(OnnxPredictor(info.path), episode, seed=4)
     theirs = _chunks(TorchPredictor(load_for_inference(tmp_path / "checkpoint")), episode, seed=4)
     for a, b in zip(ours, theirs):

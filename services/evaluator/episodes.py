@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from doorpass.runtime import PolicyAdapter
 from doorpass.seeding import scene_seed
+from doorpass.sim.outcome import EpisodeEnd
 
 if TYPE_CHECKING:
     from doorpass.sim.env import DoorPassEnv
@@ -20,24 +21,9 @@ if TYPE_CHECKING:
 
 
 @dataclass
-class EpisodeOutcome:
+class EpisodeOutcome(EpisodeEnd):
     """What one evaluation episode did (JSON-ready through :meth:`to_json`)."""
 
-    index: int
-    """Episode index within the evaluation (its scene is ``scene_seed(seed, index)``)."""
-    scene_seed: int
-    success: bool
-    failure: str | None
-    """``collision``, ``unstable`` or ``timeout`` when it failed."""
-    handle_turned: bool
-    unlatched: bool
-    max_door_angle: float
-    """Largest hinge angle reached, rad."""
-    passed: bool
-    seconds: float
-    """Simulated time until the episode ended, s (the time to pass for a success)."""
-    breaking_contact: str | None
-    """``"<robot geom>/<world geom>"`` of a contact beyond the breaking force, if any."""
     chunk_seconds: list[float] = field(default_factory=list)
     """Wall time of each control step that predicted a chunk, s."""
 
@@ -69,17 +55,6 @@ def run_policy_episode(
             video.capture(env.world)
         if terminated or truncated:
             break
-    stats = info["stats"]
     return EpisodeOutcome(
-        index=index,
-        scene_seed=seed,
-        success=bool(info["success"]),
-        failure=info["failure"],
-        handle_turned=bool(info["handle_turned"]),
-        unlatched=bool(info["unlatched"]),
-        max_door_angle=float(info["max_door_angle"]),
-        passed=bool(info["passed"]),
-        seconds=float(info["time"]),
-        breaking_contact=stats.get("breaking_contact"),
-        chunk_seconds=list(adapter.chunk_seconds),
+        **EpisodeEnd.fields_from_info(index, seed, info), chunk_seconds=list(adapter.chunk_seconds)
     )

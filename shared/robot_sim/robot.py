@@ -27,6 +27,7 @@ import numpy as np
 from doorpass.errors import DoorpassError
 from doorpass.robot_sim.link import RobotLink, RobotLinkError
 from doorpass.seeding import scene_seed
+from doorpass.sim.outcome import EpisodeEnd
 from doorpass.wire import ActionChunk, EpisodeMark, Observation, hold_action
 
 REQUEST_RETRY_S = 1.0
@@ -38,21 +39,9 @@ class SimRobotError(DoorpassError):
 
 
 @dataclass
-class EpisodeResult:
-    """One episode as the robot saw it (JSON-ready through :meth:`to_json`); the first fields are
-    those of the evaluator's episode outcome."""
+class RobotCounters:
+    """What the robot counted during one episode."""
 
-    index: int
-    scene_seed: int
-    success: bool
-    failure: str | None
-    handle_turned: bool
-    unlatched: bool
-    max_door_angle: float
-    passed: bool
-    seconds: float
-    """Simulated time until the episode ended, s."""
-    breaking_contact: str | None
     chunks: int = 0
     """Chunks executed (realtime: received and used)."""
     safe_stops: int = 0
@@ -62,6 +51,12 @@ class EpisodeResult:
     """Realtime steps that started behind the wall clock (the simulation was slower than real time)."""
     latency_s: list[float] = field(default_factory=list)
     """Observation published -> the chunk answering it received, s."""
+
+
+@dataclass
+class EpisodeResult(RobotCounters, EpisodeEnd):
+    """One episode as the robot saw it (JSON-ready through :meth:`to_json`): the evaluator's
+    episode fields (:class:`doorpass.sim.outcome.EpisodeEnd`), then the robot's counters."""
 
     def to_json(self) -> dict[str, Any]:
         result = asdict(self)
@@ -93,22 +88,14 @@ class SimRobot:
         seed = scene_seed(evaluation_seed, index)
         observation, info = self.env.reset(seed=seed)
         self._drain()
-        result = EpisodeResult(index, seed, False, None, False, False, 0.0, False, 0.0, None)
+        counters = RobotCounters()
         run = self._realtime if realtime else self._stepped
-        info = run(result, EpisodeMark(index, seed, 0), observation, info)
-        result.success = bool(info["success"])
-        result.failure = info["failure"]
-        result.handle_turned = bool(info["handle_turned"])
-        result.unlatched = bool(info["unlatched"])
-        result.max_door_angle = float(info["max_door_angle"])
-        result.passed = bool(info["passed"])
-        result.seconds = float(info["time"])
-        result.breaking_contact = info["stats"].get("breaking_contact")
-        return result
+        info = run(counters, EpisodeMark(index, seed, 0), observation, info)
+        return EpisodeResult(**EpisodeEnd.fields_from_info(index, seed, info), **asdict(counters))
 
     # ------------------------------------------------------------------ stepped
 
-    def _stepped(self, result: EpisodeResult, mark: EpisodeMark, observation, info) -> dict[str, Any]:
+    def _stepped(self, counters: RobotCounters, mark: EpisodeMark, observation, info) -> dict[str, Any]:
         plan: list[np.ndarray] = []
         step = 0
         while True:
@@ -116,8 +103,8 @@ class SimRobot:
             seq, published = self._publish(EpisodeMark(mark.id, mark.seed, step), request, observation, info)
             if request:
                 chunk, arrival = self._answer_to(seq)
-                result.latency_s.append(arrival - published)
-                result.chunks += 1
+                counters.latency_s.append(arrival - published)
+                counters.chunks += 1
                 plan = list(chunk.actions)
             action = np.clip(plan.pop(0), self.low, self.high)
             observation, _, terminated, truncated, info = self.env.step(action)
@@ -140,7 +127,7 @@ class SimRobot:
 
     # ------------------------------------------------------------------ realtime
 
-    def _realtime(self, result: EpisodeResult, mark: EpisodeMark, observation, info) -> dict[str, Any]:
+    def _realtime(self, counters: RobotCounters, mark: EpisodeMark, observation, info) -> dict[str, Any]:
         plan: dict[int, np.ndarray] = {}
         plan_seq = -1
         published: dict[int, float] = {}
@@ -155,20 +142,20 @@ class SimRobot:
                 answers = chunk.answers
                 if chunk.safe_stop:
                     plan = {}  # the gateway lost us: hold until a new chunk comes
-                    result.safe_stops += 1
+                    counters.safe_stops += 1
                     continue
                 if answers is None or answers.session != self.session or answers.episode != mark.id:
                     continue
                 if answers.seq in published:
-                    result.latency_s.append(arrival - published[answers.seq])
+                    counters.latency_s.append(arrival - published[answers.seq])
                 if outstanding is not None and answers.seq >= outstanding[0]:
                     outstanding = None
                 if answers.seq > plan_seq:
                     plan = {answers.step + i: row for i, row in enumerate(chunk.actions)}
                     plan_seq, chunk_rows = answers.seq, len(chunk.actions)
-                    result.chunks += 1
+                    counters.chunks += 1
             left = sum(1 for s in plan if s >= step)
-            lead = min(chunk_rows, self._latency_steps(result.latency_s) + 1)
+            lead = min(chunk_rows, self._latency_steps(counters.latency_s) + 1)
             expired = outstanding is not None and time.perf_counter() - outstanding[1] > REQUEST_RETRY_S
             request = (outstanding is None and left <= lead) or expired
             seq, sent = self._publish(EpisodeMark(mark.id, mark.seed, step), request, observation, info)
@@ -180,7 +167,7 @@ class SimRobot:
                 action = last_action
             else:
                 action = hold_action(observation["state"], last_action)
-                result.held_steps += 1
+                counters.held_steps += 1
             observation, _, terminated, truncated, info = self.env.step(np.clip(action, self.low, self.high))
             step += 1
             if terminated or truncated:
@@ -189,7 +176,7 @@ class SimRobot:
             if delay > 0:
                 time.sleep(delay)
             else:
-                result.late_steps += 1
+                counters.late_steps += 1
 
     def _latency_steps(self, latency_s: list[float]) -> int:
         """Control steps the newest chunks took to arrive (the worst of the last five)."""
