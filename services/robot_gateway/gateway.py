@@ -33,6 +33,7 @@ from doorpass.wire import (
     RobotKeys,
     SessionConfig,
     WireError,
+    declare_control_publisher,
     decode_observation,
     encode_chunk,
     encode_status,
@@ -108,8 +109,6 @@ class Gateway:
     def open(self) -> None:
         """Open the session, make sure no other gateway serves the robot, load the model, declare
         the keys and start the threads. :class:`GatewayError` or :class:`ModelError` say why not."""
-        import zenoh
-
         self._session = open_session(self.config.session)
         try:
             self._refuse_if_served()
@@ -119,12 +118,7 @@ class Gateway:
                 session.liveliness().declare_token(self.keys.gateway_alive),
                 session.declare_queryable(self.keys.status, self._on_query),
             ]
-            self._publisher = session.declare_publisher(
-                self.keys.actions,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-                priority=zenoh.Priority.INTERACTIVE_HIGH,
-                express=True,
-            )
+            self._publisher = declare_control_publisher(session, self.keys.actions)
             self._declared.append(self._publisher)
             self._declared.append(session.declare_subscriber(self.keys.observation, self._on_sample))
         except BaseException:

@@ -13,6 +13,7 @@ from doorpass.wire import (
     RobotKeys,
     SessionConfig,
     WireError,
+    declare_control_publisher,
     decode_chunk,
     decode_status,
     encode_observation,
@@ -43,18 +44,11 @@ class RobotLink:
 
     def open(self, wait_s: float) -> None:
         """Open the session and wait up to ``wait_s`` s for the gateway's liveliness token."""
-        import zenoh
-
         self._session = open_session(self.session_config)
         session = self._session
         self._declared.append(session.liveliness().declare_token(self.keys.robot_alive))
         self._declared.append(session.declare_subscriber(self.keys.actions, self._on_chunk))
-        self._publisher = session.declare_publisher(
-            self.keys.observation,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-            priority=zenoh.Priority.INTERACTIVE_HIGH,
-            express=True,
-        )
+        self._publisher = declare_control_publisher(session, self.keys.observation)
         self._declared.append(self._publisher)
         deadline = time.monotonic() + wait_s
         while not self._gateway_alive():

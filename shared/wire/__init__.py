@@ -20,11 +20,17 @@ from doorpass.wire.messages import (
     encode_observation,
     encode_status,
 )
-from doorpass.wire.session import DEFAULT_GATEWAY_ENDPOINT, SessionConfig, SessionError, open_session
+from doorpass.wire.session import (
+    DEFAULT_GATEWAY_ENDPOINT,
+    SessionConfig,
+    SessionError,
+    declare_control_publisher,
+    open_session,
+)
 
 __all__ = [
     "REASONS", "WireError", "Limits", "hold_action", "RobotKeys", "check_robot_id",
     "ActionChunk", "Answered", "EpisodeMark", "ModelName", "Observation",
     "decode_chunk", "decode_observation", "decode_status", "encode_chunk", "encode_observation", "encode_status",
-    "DEFAULT_GATEWAY_ENDPOINT", "SessionConfig", "SessionError", "open_session",
+    "DEFAULT_GATEWAY_ENDPOINT", "SessionConfig", "SessionError", "declare_control_publisher", "open_session",
 ]

@@ -78,6 +78,19 @@ def open_session(config: SessionConfig):
         raise SessionError(f"cannot open a zenoh session ({config.describe()}): {_short(error)}") from None
 
 
+def declare_control_publisher(session, key: str):
+    """A publisher of observations or chunks on ``key`` with the protocol's quality of service:
+    reliable and blocking under congestion, priority *interactive high*, *express* (no batching)."""
+    import zenoh
+
+    return session.declare_publisher(
+        key,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        priority=zenoh.Priority.INTERACTIVE_HIGH,
+        express=True,
+    )
+
+
 def _short(error: BaseException) -> str:
     """Zenoh's message without its source locations (``... at /path/file.rs:61.``)."""
     lines = str(error).strip().splitlines()
