@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import json
 import subprocess
+import time
 
 import pytest
 
+from doorpass.robot_sim.link import RobotLink
+from doorpass.robot_sim.robot import SimRobot
 from doorpass.runtime import PolicyAdapter, load_predictor
 from doorpass.services.evaluator.episodes import run_policy_episode
 from doorpass.sim.env import DoorPassEnv
+from doorpass.wire import SessionConfig
 from wire_support import GatewayProcess, doorpass_command, endpoint, quiet_env, save_tiny_model
 
 ROBOT = "sim-test"
@@ -79,3 +83,41 @@ def test_a_robot_with_no_gateway_says_so(tmp_path):
     assert done.stderr.strip().splitlines() == [
         "error: no gateway serves robot 'nobody' (connect tcp/127.0.0.1:9) after 1 s"
     ]
+
+
+class _LateFirstRequest:
+    """A robot link whose first request reaches the wire 0.7 s after it was stamped: a pause of the
+    robot's process longer than the gateway's 500 ms window, so the gateway refuses it as stale."""
+
+    def __init__(self, link) -> None:
+        self.link = link
+        self.delayed = 0
+
+    def publish(self, observation) -> None:
+        if observation.request and not self.delayed:
+            self.delayed += 1
+            time.sleep(0.7)
+        self.link.publish(observation)
+
+    def __getattr__(self, name):
+        return getattr(self.link, name)
+
+
+def test_a_request_the_gateway_refused_as_stale_is_sent_again_and_the_episode_is_unchanged(served):
+    model, gateway = served
+    link = RobotLink(ROBOT, SessionConfig(connect=(endpoint(gateway.port),)))
+    link.open(wait_s=30)
+    predictor = load_predictor(model)
+    env = DoorPassEnv("paper", "nominal", tuple(SIM), cameras=tuple(predictor.config.cameras))
+    try:
+        late = _LateFirstRequest(link)
+        outcome = SimRobot(late, env, wait_s=30).run_episode(SEED, 0, realtime=False).to_json()
+        stale_refusals = link.status()["rejected"]["stale"]
+        adapter = PolicyAdapter(predictor, env.action_space.low, env.action_space.high)
+        reference = run_policy_episode(env, adapter, SEED, 0).to_json()
+    finally:
+        env.close()
+        link.close()
+    assert late.delayed == 1 and stale_refusals >= 1
+    keys = [k for k in reference if k != "chunk_seconds"]
+    assert {k: outcome[k] for k in keys} == {k: reference[k] for k in keys}

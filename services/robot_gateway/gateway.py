@@ -205,6 +205,7 @@ class Gateway:
                 self._gate.admit(observation, time.time_ns(), inputs)
                 self.stats.observations += 1
                 self.stats.last_seq = observation.seq
+                self.stats.last_session = observation.session
                 self.watchdog.observed(time.time_ns())
                 self._last_taken = observation
                 self._pending.append(_Taken(observation, arrival))

@@ -21,6 +21,8 @@ class GatewayStats:
     """Observations taken."""
     last_seq: int | None = None
     """Sequence number of the newest observation taken."""
+    last_session: int | None = None
+    """Robot session of the newest observation taken."""
     chunks_sent: int = 0
     safe_stops_sent: int = 0
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REASONS, 0))
@@ -39,6 +41,7 @@ class GatewayStats:
         return {
             "observations": self.observations,
             "last_seq": self.last_seq,
+            "last_session": self.last_session,
             "chunks_sent": self.chunks_sent,
             "safe_stops_sent": self.safe_stops_sent,
             "rejected": dict(self.rejected),

@@ -99,11 +99,12 @@ class SimRobot:
         plan: list[np.ndarray] = []
         step = 0
         while True:
-            request = not plan
-            seq, published = self._publish(EpisodeMark(mark.id, mark.seed, step), request, observation, info)
-            if request:
-                chunk, arrival = self._answer_to(seq)
-                counters.latency_s.append(arrival - published)
+            now = EpisodeMark(mark.id, mark.seed, step)
+            if plan:
+                self._publish(now, False, observation, info)
+            else:
+                chunk, latency_s = self._request_chunk(now, observation, info)
+                counters.latency_s.append(latency_s)
                 counters.chunks += 1
                 plan = list(chunk.actions)
             action = np.clip(plan.pop(0), self.low, self.high)
@@ -112,18 +113,43 @@ class SimRobot:
             if terminated or truncated:
                 return info
 
-    def _answer_to(self, seq: int) -> tuple[ActionChunk, float]:
-        """The chunk answering observation ``seq`` (safe stops and older answers are passed over)."""
+    def _request_chunk(self, mark: EpisodeMark, observation, info) -> tuple[ActionChunk, float]:
+        """Publish this step's observation as a request; return the chunk answering it and the
+        latency (published -> received, s). A request the gateway refused (unanswered after
+        ``REQUEST_RETRY_S`` and newer than the last observation its status says it admitted, e.g.
+        stale after a pause of this process) is sent again with a new sequence number and stamp:
+        exact, as a refused observation never reached the model."""
         deadline = time.monotonic() + self.wait_s
+        while True:
+            seq, published = self._publish(mark, True, observation, info)
+            while (left := deadline - time.monotonic()) > 0:
+                received = self._answer_to(seq, min(left, REQUEST_RETRY_S))
+                if received is not None:
+                    chunk, arrival = received
+                    return chunk, arrival - published
+                if self._refused(seq):
+                    break
+            else:
+                raise RobotLinkError(f"no chunk answered observation {seq} within {self.wait_s:g} s")
+
+    def _refused(self, seq: int) -> bool:
+        """Whether the gateway's status shows observation ``seq`` of this session was not admitted."""
+        status = self.link.status()
+        return status.get("last_session") != self.session or status.get("last_seq", -1) < seq
+
+    def _answer_to(self, seq: int, timeout_s: float) -> tuple[ActionChunk, float] | None:
+        """The chunk answering observation ``seq`` and its arrival time, or ``None`` after
+        ``timeout_s`` (safe stops and older answers are passed over)."""
+        deadline = time.monotonic() + timeout_s
         while (left := deadline - time.monotonic()) > 0:
             received = self.link.next_chunk(left)
             if received is None:
-                break
+                return None
             chunk, arrival = received
             answers = chunk.answers
             if not chunk.safe_stop and answers is not None and answers.session == self.session and answers.seq == seq:
                 return chunk, arrival
-        raise RobotLinkError(f"no chunk answered observation {seq} within {self.wait_s:g} s")
+        return None
 
     # ------------------------------------------------------------------ realtime
 
