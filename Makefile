@@ -4,12 +4,12 @@ PYTHON ?= python3
 VENV := .venv
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test browser
+.PHONY: demo test browser postgres
 
 demo: $(STAMP)
 	$(VENV)/bin/doorpass demo
 
-test: $(STAMP) browser
+test: $(STAMP) browser postgres
 	$(VENV)/bin/python -m pytest -q
 
 # Headless Chromium for the MLflow UI check (tests/test_train_mlflow_ui.py): Debian's package,
@@ -19,6 +19,14 @@ browser:
 	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
 		&& apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } \
 		|| echo "chromium is not installed: the MLflow UI screenshot check will be skipped"
+
+# PostgreSQL for the team tracking server checks (tests/test_deploy_mlflow_postgres.py): Debian's
+# package, installed the same way; Debian keeps its programs in /usr/lib/postgresql/N/bin.
+postgres:
+	@{ command -v initdb >/dev/null 2>&1 || ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; } \
+		|| { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
+		&& apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null; } \
+		|| echo "PostgreSQL is not installed: the team tracking server checks will be skipped"
 
 $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)

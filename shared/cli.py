@@ -18,6 +18,7 @@ from doorpass.errors import DoorpassError, RefusedError
 PROVIDERS: tuple[str, ...] = (
     "doorpass.demo",
     "doorpass.study",
+    "doorpass.expert.commands",
     "doorpass.services.collector.commands",
     "doorpass.services.trainer.commands",
     "doorpass.services.evaluator.commands",

@@ -1,4 +1,5 @@
-"""Pieces every ``doorpass`` sub-command shares: argument types, the summary, progress display.
+"""Pieces every ``doorpass`` sub-command shares: argument types, the summary; progress is
+:mod:`doorpass.progress`.
 
 A sub-command is registered by a provider module's ``register(subparsers)``; its handler takes the
 parsed arguments and returns its summary, a JSON-ready dict (shared keys: ``episodes``,
@@ -9,13 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
-from collections.abc import Callable, Iterable, Iterator
-from typing import Any, NoReturn, TypeVar
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 from doorpass.errors import DoorpassError
 
-T = TypeVar("T")
 Handler = Callable[[argparse.Namespace], dict[str, Any]]
 
 
@@ -116,16 +115,6 @@ def _json_default(value: Any) -> Any:
     if hasattr(value, "tolist"):
         return value.tolist()
     return str(value)
-
-
-def progress(items: Iterable[T], total: int | None, desc: str) -> Iterator[T]:
-    """Iterate ``items`` with a progress bar on a terminal (stderr), silently otherwise."""
-    if not sys.stderr.isatty():
-        yield from items
-        return
-    from tqdm import tqdm
-
-    yield from tqdm(items, total=total, desc=desc, file=sys.stderr, dynamic_ncols=True)
 
 
 def not_built(command: str) -> Handler:

@@ -3,7 +3,8 @@
 Each stage is the real sub-command run as its own process (``doorpass collect ... --json`` and so
 on), so the demo exercises exactly the contracts a user relies on: local Ray, a local zarr store,
 MLflow on a sqlite file under the work directory, the gateway and the simulated robot on zenoh over
-loopback. Success rates are the stages' own figures, whatever they are.
+loopback. Success rates are the stages' own figures, whatever they are. The demo names each stage
+as it starts; the stage shows its own progress (:mod:`doorpass.progress`) on the demo's stderr.
 """
 
 from __future__ import annotations
@@ -20,9 +21,14 @@ from typing import Any
 
 from doorpass.commandline import add_common, non_negative_float, non_negative_int, positive_int
 from doorpass.errors import DoorpassError
+from doorpass.tracking import ui_page
 
 DEMO_MODEL_NAME = "doorpass-demo"
 """Registered model the demo promotes and serves."""
+MLFLOW_UI_URL = "http://127.0.0.1:5000"
+"""Where ``mlflow ui`` serves by default."""
+STAGES = ("collect", "dataset", "train", "eval", "promote", "gateway", "robot")
+"""The demo's stages in order: the first word of each sub-command it runs."""
 
 
 class DemoStageFailed(DoorpassError):
@@ -94,7 +100,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         f"demo: over zenoh the promoted model (version {promoted['version']}, {promoted['precision']}) passed "
         f"the door in {driven['successes']} of {driven['episodes']} simulated episodes "
         f"(in process: {evaluated['successes']} of {evaluated['episodes']}); browse the runs and the "
-        f"registry with: mlflow ui --backend-store-uri {tracking_uri}",
+        f"registry with: mlflow ui --backend-store-uri {tracking_uri} (the training run: "
+        f"{ui_page(MLFLOW_UI_URL, trained['experiment_id'], trained['run_id'])})",
         file=sys.stderr,
     )
     return {
@@ -124,7 +131,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 def _stage(*command: str) -> dict[str, Any]:
     """Run ``doorpass COMMAND... --json``; its progress goes to the terminal, its summary is returned."""
     argv = [sys.executable, "-m", "doorpass.cli", *command, "--json"]
-    print(f"demo: doorpass {' '.join(command)}", file=sys.stderr, flush=True)
+    _announce(command)
     result = subprocess.run(argv, stdout=subprocess.PIPE, text=True)
     lines = result.stdout.strip().splitlines()
     if result.returncode != 0 or not lines:
@@ -132,6 +139,12 @@ def _stage(*command: str) -> dict[str, Any]:
     for line in lines:
         print(f"  {line}", file=sys.stderr)
     return json.loads(lines[-1])
+
+
+def _announce(command: tuple[str, ...], how: str = "") -> None:
+    """One line on stderr as a stage starts: ``demo [3/7]: doorpass train ...``."""
+    number = STAGES.index(command[0]) + 1
+    print(f"demo [{number}/{len(STAGES)}]: doorpass {' '.join(command)}{how}", file=sys.stderr, flush=True)
 
 
 def _free_port() -> int:
@@ -150,7 +163,7 @@ class _Gateway:
         self.summary: dict[str, Any] = {}
 
     def __enter__(self) -> _Gateway:
-        print(f"demo: doorpass {' '.join(self.command)} (in the background)", file=sys.stderr, flush=True)
+        _announce(self.command, " (in the background)")
         argv = [sys.executable, "-m", "doorpass.cli", *self.command, "--json"]
         self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
         return self

@@ -54,8 +54,14 @@ PRIVILEGED_NAMES: tuple[str, ...] = (
     "handle_x",  # world position of the handle grip point, m
     "handle_y",
     "handle_z",
+    "left_hand_to_handle_x",  # handle grip point minus the left TCP, world frame, m
+    "left_hand_to_handle_y",
+    "left_hand_to_handle_z",
+    "right_hand_to_handle_x",  # handle grip point minus the right TCP, world frame, m
+    "right_hand_to_handle_y",
+    "right_hand_to_handle_z",
 )
-"""Privileged simulator state (10,): for the expert, analysis and the ``state`` policy preset only."""
+"""Privileged simulator state (16,): for the expert, analysis and the ``state`` policy preset only."""
 
 
 def index(names: tuple[str, ...], name: str) -> int:

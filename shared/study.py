@@ -25,10 +25,11 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from doorpass.commandline import add_common, add_ray, add_tracking, non_negative_int, positive_int
+from doorpass.data import EpisodeStore
+from doorpass.data.location import store_location
 from doorpass.errors import DoorpassError
 
 
@@ -101,8 +102,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from doorpass.tracking import client, experiment_id, resolve_tracking_uri
 
     rows = _chosen_rows(args.rows)
-    if not Path(args.store, "zarr.json").is_file():
-        raise StudyError(f"no episode store at {args.store}")
+    EpisodeStore.open(args.store)  # refuses a missing store (or bad object storage settings) in one line
     tracking_uri = resolve_tracking_uri(args.tracking_uri)
     protocol = _protocol(args)
     mlflow_client = client(tracking_uri)
@@ -169,7 +169,7 @@ def _protocol(args: argparse.Namespace) -> dict[str, int]:
 def _params(protocol: dict[str, int], args: argparse.Namespace) -> list:
     from mlflow.entities import Param
 
-    values = {**protocol, "scale": args.scale, "store": str(Path(args.store).resolve()), "eval_seed": args.eval_seed,
+    values = {**protocol, "scale": args.scale, "store": store_location(args.store), "eval_seed": args.eval_seed,
               "train_overrides": json.dumps(args.train_overrides), "eval_overrides": json.dumps(args.eval_overrides)}  # fmt: skip
     return [Param(f"study.{k}", str(v)) for k, v in values.items()]
 
@@ -179,7 +179,7 @@ def _row_commands(row: StudyRow, args: argparse.Namespace, protocol: dict[str, i
     preset, overrides = row.paper if args.scale == "paper" else row.cpu
     sets = [item for value in (*overrides, *args.train_overrides) for item in ("--set", value)]
     evals = [item for value in args.eval_overrides for item in ("--set", value)]
-    train = ["train", "--store", str(Path(args.store).resolve()), "--config", preset, "--steps", str(protocol["steps"]),
+    train = ["train", "--store", store_location(args.store), "--config", preset, "--steps", str(protocol["steps"]),
              "--checkpoint-every", str(protocol["checkpoint_every"]), "--run-name", f"{args.name or 'study-' + args.scale}/{row.name}",
              *sets, "--tracking-uri", tracking_uri, "--json"]  # fmt: skip
     evaluate = ["eval", "--checkpoint", "all", "--episodes", str(protocol["episodes"]), "--seed", str(args.eval_seed),

@@ -6,6 +6,7 @@ import numpy as np
 import torch
 
 from doorpass.data.synthetic import synthetic_episode
+from doorpass.layout import PRIVILEGED_NAMES
 from doorpass.data.windows import WindowLayout
 from doorpass.policy import FeatureStats, PolicyConfig, load_policy_config
 
@@ -98,7 +99,7 @@ def random_observations(config: PolicyConfig, steps: int, seed: int) -> list[dic
     for _ in range(steps):
         obs: dict[str, object] = {"state": torch.randn(20, generator=g) * 0.5}
         if config.use_privileged:
-            obs["privileged"] = torch.randn(10, generator=g) * 0.5
+            obs["privileged"] = torch.randn(len(PRIVILEGED_NAMES), generator=g) * 0.5
         if config.cameras:
             shape = (3, *config.image_shape)
             obs["images"] = {c: torch.randint(0, 256, shape, generator=g, dtype=torch.uint8) for c in config.cameras}

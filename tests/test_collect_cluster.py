@@ -1,5 +1,9 @@
 """A real two-node Ray cluster on this machine (``ray start --head`` plus a second ``ray start``):
-collection with workers on both nodes, and Ray Jobs through the head's dashboard.
+collection, a two-worker training run and an evaluation with workers on both nodes, and Ray Jobs
+through the head's dashboard. Every command is the ``doorpass`` CLI in a subprocess joining it with
+``--ray-address`` (the steps of docs/deploy.md); that work ran on both nodes is read from the
+cluster itself: episodes record their node, and Ray's state API names the node of every training and
+evaluation worker.
 
 The cluster gets its own temp dir and ports, so it never meets the suite's ``ray_session``; it is
 stopped by signalling the ``ray start --block`` processes this module started (never ``ray stop``,
@@ -21,8 +25,10 @@ import time
 from pathlib import Path
 
 import pytest
+from mlflow import MlflowClient
 
 from doorpass.data import EpisodeStore, episode_key
+from train_support import STATE_TINY, sets, write_store
 
 pytestmark = pytest.mark.slow
 
@@ -117,7 +123,10 @@ def cluster():
 
 
 def doorpass(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([*DOORPASS, *args], capture_output=True, text=True, timeout=120)
+    """``doorpass ARGS`` in a subprocess that joins the cluster only through ``--ray-address``."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    env.pop("RAY_ADDRESS", None)
+    return subprocess.run([*DOORPASS, *args], capture_output=True, text=True, timeout=300, env=env)
 
 
 def last_json(text: str) -> dict:
@@ -212,4 +221,38 @@ def test_the_evaluator_service_runs_as_a_ray_job_on_the_cluster(cluster, tmp_pat
     assert status == "SUCCEEDED", logs[-3000:]
     assert json.loads([line for line in logs.splitlines() if line.startswith("{")][-1])["scored"] == 1
     history = MlflowClient(tracking_uri).get_metric_history(run_id, "eval/nominal/episodes")
+    assert [(m.step, m.value) for m in history] == [(2, 2.0)]
+
+
+def worker_nodes(cluster: TwoNodeCluster, class_name: str) -> set[str]:
+    """Node ids of every actor of ``class_name`` the cluster ran (finished ones included)."""
+    from ray.util.state import list_actors
+
+    actors = list_actors(address=cluster.dashboard, filters=[("class_name", "=", class_name)], limit=1000)
+    return {actor.node_id for actor in actors}
+
+
+def test_a_two_worker_training_run_and_an_evaluation_each_use_both_nodes(cluster, tmp_path):
+    """The training store is synthetic: only successful expert episodes are trained on, and short
+    collected episodes do not pass the door."""
+    address = ["--ray-address", cluster.address]
+    tracking = ["--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"]
+    train_store = write_store(tmp_path / "train.zarr", episodes=2)
+    run = doorpass("train", "--store", str(train_store), "--config", "state", "--steps", "2",
+                   "--checkpoint-every", "2", "--batch-size", "8", "--workers", "2", *sets(STATE_TINY),
+                   *address, *tracking, "--json")  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    trained = last_json(run.stdout)
+    assert trained["steps"] == 2 and trained["checkpoint"] is not None
+    recorded = MlflowClient(tracking[1]).get_run(trained["run_id"])
+    assert recorded.info.status == "FINISHED" and recorded.data.params["workers"] == "2"
+    assert len(worker_nodes(cluster, "RayTrainWorker")) == 2
+
+    run = doorpass("eval", "--run", trained["run_id"], "--episodes", "2", "--workers", "2", "--seed", "23",
+                   "--set", "episode.time_limit=1.0", *address, *tracking, "--json")  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    scored = last_json(run.stdout)
+    assert scored["episodes"] == 2 and [c["step"] for c in scored["checkpoints"]] == [2]
+    assert len(worker_nodes(cluster, "EvaluationWorker")) == 2
+    history = MlflowClient(tracking[1]).get_metric_history(trained["run_id"], "eval/nominal/episodes")
     assert [(m.step, m.value) for m in history] == [(2, 2.0)]

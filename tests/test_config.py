@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Literal
 
 import pytest
@@ -38,31 +38,35 @@ def test_defaults_and_nested_values():
 
 
 def test_round_trip_through_plain_dict():
-    config = Example(steps=7, limit=2.5)
+    config = Example(
+        steps=7, name="ablation", mode="b", dims=(8,), enabled=False, limit=2.5, optim=Optim(lr=3e-4, betas=(0.5, 0.9))
+    )
+    defaults = Example()
+    assert [f.name for f in fields(Example) if getattr(config, f.name) == getattr(defaults, f.name)] == []
     assert config_from_mapping(Example, config_to_dict(config)) == config
 
 
 @pytest.mark.parametrize(
-    "data, key",
+    "data, message",
     [
-        ({"stepz": 1}, "stepz"),
-        ({"optim": {"learning_rate": 1}}, "optim.learning_rate"),
-        ({"steps": "many"}, "steps"),
-        ({"steps": 1.5}, "steps"),
-        ({"steps": True}, "steps"),
-        ({"enabled": "yes"}, "enabled"),
-        ({"mode": "c"}, "mode"),
-        ({"dims": [1, "x"]}, "dims[1]"),
-        ({"optim": {"betas": [0.9]}}, "optim.betas"),
-        ({"limit": "none"}, "limit"),
-        ({"limit": "nan"}, "limit"),
-        ({"optim": 3}, "optim"),
+        ({"stepz": 1}, "unknown config key 'stepz' (known: dims, enabled, limit, mode, name, optim, steps)"),
+        ({"optim": {"learning_rate": 1}}, "unknown config key 'optim.learning_rate' (known: betas, lr)"),
+        ({"steps": "many"}, "config key 'steps': expected an integer, got 'many'"),
+        ({"steps": 1.5}, "config key 'steps': expected an integer, got 1.5"),
+        ({"steps": True}, "config key 'steps': expected an integer, got True"),
+        ({"enabled": "yes"}, "config key 'enabled': expected true or false, got 'yes'"),
+        ({"mode": "c"}, "config key 'mode': 'c' is not one of 'a', 'b'"),
+        ({"dims": [1, "x"]}, "config key 'dims[1]': expected an integer, got 'x'"),
+        ({"optim": {"betas": [0.9]}}, "config key 'optim.betas': expected 2 items, got 1"),
+        ({"limit": "none"}, "config key 'limit': 'none' fits none of float | None"),
+        ({"limit": "nan"}, "config key 'limit': 'nan' fits none of float | None"),
+        ({"optim": 3}, "optim: expected a mapping, got int"),
     ],
 )
-def test_bad_values_name_their_key(data, key):
+def test_bad_values_name_their_key_and_what_is_wrong(data, message):
     with pytest.raises(ConfigError) as error:
         config_from_mapping(Example, data)
-    assert f"'{key}'" in str(error.value) or key in str(error.value)
+    assert str(error.value) == message
 
 
 def test_overrides_parse_as_yaml_into_nested_keys():

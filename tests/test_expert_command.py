@@ -8,6 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+from doorpass.seeding import TUNING_SEEDS
+
+SEED = 6
+"""Collection seed of the episodes here, one the expert was never tuned on."""
+
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, MUJOCO_GL="egl", OMP_NUM_THREADS="1")
@@ -17,13 +22,15 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_summary_reports_success_failures_and_statistics(tmp_path: Path):
+    assert SEED not in TUNING_SEEDS
     video = tmp_path / "first.mp4"
     result = run_cli(
-        "--episodes", "2", "--seed", "5", "--set", "episode.time_limit=4", "--video", str(video), "--json"
+        "--episodes", "2", "--seed", str(SEED), "--set", "episode.time_limit=4", "--video", str(video), "--json"
     )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     assert summary["episodes"] == 2 and summary["successes"] == 0 and summary["success_rate"] == 0.0
+    assert summary["seed"] == SEED
     # 4 s is too short to get through: each failure says where and why
     assert summary["failures"] == {"approach: time limit of 4 s": 2}
     assert summary["failures_by_stage"] == {"approach": 2}

@@ -7,9 +7,17 @@ import pytest
 
 from doorpass.expert.config import ExpertConfig
 from doorpass.expert.rollout import EpisodeRunner, run_episode
-from doorpass.expert.stages import STAGES
+from doorpass.expert.stages import STAGES, DoorExpert
 from doorpass.layout import CAMERAS, PRIVILEGED_NAMES, index
+from doorpass.seeding import TUNING_SEEDS, scene_seed
 from doorpass.sim.config import load_sim_config
+from doorpass.sim.scene import draw_scene
+from doorpass.sim.world import DoorWorld
+
+NOMINAL_SEED = 777
+"""Collection seed of the nominal episodes here, one the expert was never tuned on."""
+DISTURBANCE_SEED = 999
+"""... of the disturbance episodes (episode 0: pushed shut while pulled open, at 10.6 s)."""
 
 
 def stage_names(episode) -> list[str]:
@@ -23,10 +31,14 @@ def runner() -> EpisodeRunner:
     runner.close()
 
 
+def test_the_seeds_here_were_not_used_for_tuning():
+    assert NOMINAL_SEED not in TUNING_SEEDS and DISTURBANCE_SEED not in TUNING_SEEDS
+
+
 def test_opens_the_door_and_drives_through():
     runner = EpisodeRunner(load_sim_config("paper"))
     try:
-        episode = runner.run("paper", "nominal", 0, 0, render=False)
+        episode = runner.run("paper", "nominal", NOMINAL_SEED, 0, render=False)
     finally:
         runner.close()
     episode.validate()
@@ -61,7 +73,7 @@ def test_unreachable_handle_is_a_reported_failure():
     config.stages.unfold_clearance = 0.0
     runner = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=30"]), config)
     try:
-        episode = runner.run("paper", "nominal", 0, 1, render=False)
+        episode = runner.run("paper", "nominal", NOMINAL_SEED, 1, render=False)
     finally:
         runner.close()
     assert not episode.meta.success
@@ -72,7 +84,7 @@ def test_unreachable_handle_is_a_reported_failure():
 def test_door_pushed_shut_sends_the_expert_back(runner):
     """The disturbance scenario pushes the door shut while it is pulled open: the expert notices,
     lets go, and starts again from the approach instead of carrying on."""
-    episode = runner.run("paper", "disturbance", 7, 0, render=False)
+    episode = runner.run("paper", "disturbance", DISTURBANCE_SEED, 0, render=False)
     stats = episode.meta.stats
     assert stats["push_started"] is not None
     assert stats["recoveries"] >= 1
@@ -83,15 +95,73 @@ def test_door_pushed_shut_sends_the_expert_back(runner):
     assert any("pulling" in cause for cause in stats["recovery_causes"])
 
 
+def test_too_many_recoveries_end_the_episode():
+    """With no recovery allowed, the first door pushed shut fails the episode where it happened."""
+    config = ExpertConfig()
+    config.stages.max_recoveries = 0
+    runner = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=30"]), config)
+    try:
+        episode = runner.run("paper", "disturbance", DISTURBANCE_SEED, 0, render=False)
+    finally:
+        runner.close()
+    meta = episode.meta
+    assert not meta.success
+    assert meta.failure.startswith("pull_open: gave up after 0 recoveries (")
+    assert meta.stats["recoveries"] == 1 and "recover" not in stage_names(episode)
+    assert episode.stage[-1] == STAGES.index("pull_open")
+
+
+def test_a_stage_over_its_timeout_ends_the_episode():
+    """The approach takes about 6 s; with a 2 s stage timeout the episode ends in it."""
+    config = ExpertConfig()
+    config.stages.stage_timeout = 2.0
+    short = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=10"]), config)
+    try:
+        episode = short.run("paper", "nominal", NOMINAL_SEED, 0, render=False)
+    finally:
+        short.close()
+    assert episode.meta.failure == "approach: timed out"
+    assert stage_names(episode) == ["approach"]
+    assert episode.steps == 22  # the 22nd step finds the stage 2.1 s old (the step is recorded)
+
+
+def test_a_reset_expert_acts_as_a_new_one():
+    """``reset`` starts an episode afresh: an expert that has driven an episode before acts, bit
+    for bit, as a new one would (no planner state, not even the MPC solver's warm start, carries
+    over)."""
+    world = DoorWorld(load_sim_config("paper"))
+
+    def actions(expert: DoorExpert, index: int, steps: int) -> np.ndarray:
+        world.reset(draw_scene(world.config, scene_seed(NOMINAL_SEED, index)))
+        expert.reset()
+        low, high = world.action_limits()
+        taken = []
+        for _ in range(steps):
+            taken.append(np.clip(expert.act(), low, high))
+            world.apply_action(taken[-1])
+            world.step()
+        return np.array(taken)
+
+    try:
+        used = DoorExpert(world, ExpertConfig())
+        actions(used, 0, 60)
+        again = actions(used, 1, 40)
+        new = actions(DoorExpert(world, ExpertConfig()), 1, 40)
+    finally:
+        world.close()
+    assert np.abs(new[:, :2]).max() > 0.05  # the base drove: the MPC was at work
+    assert np.array_equal(again, new)
+
+
 def test_rendered_episode_has_every_camera():
     config = load_sim_config("paper", ["episode.time_limit=1.0"])
-    episode = run_episode(config, "paper", "nominal", 3, 2, render=True)
+    episode = run_episode(config, "paper", "nominal", NOMINAL_SEED, 2, render=True)
     episode.validate()
     assert episode.steps == 10
     for camera in CAMERAS:
         assert episode.images[camera].shape == (10, config.images.height, config.images.width, 3)
         assert episode.images[camera].std() > 1.0  # real pictures, not blank frames
     meta = episode.meta
-    assert (meta.collection_seed, meta.index, meta.preset, meta.scenario) == (3, 2, "paper", "nominal")
+    assert (meta.collection_seed, meta.index, meta.preset, meta.scenario) == (NOMINAL_SEED, 2, "paper", "nominal")
     assert meta.failure == "approach: time limit of 1 s" and not meta.success
     assert {"joint_limit_events", "collision_events", "max_lateral_slip", "max_door_angle"} <= set(meta.stats)

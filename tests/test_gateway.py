@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pytest
 
+from doorpass.layout import PRIVILEGED_NAMES
 from doorpass.wire import EpisodeMark, Observation, decode_chunk, decode_status, encode_observation
 from doorpass.wire.frame import PREFIX
 from wire_support import (
@@ -312,7 +313,7 @@ def test_the_gateway_follows_its_alias_and_keeps_serving_when_a_version_fails_to
 
         def served_by() -> str:
             n = next(seq)
-            robot.send(encode_observation(robot.observation(n, True, privileged=np.zeros(10, np.float32))))
+            robot.send(encode_observation(robot.observation(n, True, privileged=np.zeros(len(PRIVILEGED_NAMES), np.float32))))
             return robot.chunk_for(n).model.version
 
         def status_until(check, timeout_s: float = 60.0) -> dict:
@@ -383,7 +384,7 @@ def test_over_tls_with_access_control_only_the_robots_certificate_is_heard(tmp_p
         time.sleep(0.5)
         for seq in range(20):
             forged = Observation(robot_id, 77, seq, time.time_ns(), EpisodeMark(0, 1, seq), True,
-                                 np.zeros(20, np.float32), np.zeros(10, np.float32))
+                                 np.zeros(20, np.float32), np.zeros(len(PRIVILEGED_NAMES), np.float32))
             intruder.put(f"doorpass/{robot_id}/observation", encode_observation(forged))
         assert list(intruder.get(f"doorpass/{robot_id}/status", timeout=2.0)) == []
         after = status()

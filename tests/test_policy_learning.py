@@ -95,5 +95,5 @@ def test_epsilon_prediction_learns_the_episode_conditioned_on_the_observations()
             return (estimate - clean).abs().mean().item()
 
     before = one_step_error()
-    _train(policy, batch, steps=150, lr=1e-3)
+    _train(policy, batch, steps=250, lr=1e-3)
     assert one_step_error() < 0.5 * before

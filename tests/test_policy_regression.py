@@ -7,7 +7,8 @@ same change and say why (the numbers were produced by this file's ``_train_and_p
 Re-pinned when the DDIM sampler was made to agree with diffusers' ``DDIMScheduler`` (float32
 schedule, "leading" step spacing, noise estimate taken before clipping) and training crops became
 one per camera per window (the visual losses), and again when ACT's attention got its own
-``Linear`` projections (so LoRA reaches them; new initialization, ACT's values).
+``Linear`` projections (so LoRA reaches them; new initialization, ACT's values), and again when
+``privileged`` gained the six hand-to-handle columns (the ``state`` policies' input grew: their values).
 """
 
 from __future__ import annotations
@@ -27,14 +28,14 @@ PINNED = {
         -0.04807,
     ),
     "state": (
-        [0.37877, 0.35457, 0.32644],
-        [[0.4766, -0.0138, -0.0899, 0.3073, -0.2129], [0.1327, -0.247, -0.2694, 0.8466, -0.059]],
-        -0.07121,
+        [0.40324, 0.38813, 0.34359],
+        [[-0.2066, 0.0455, -0.1795, 0.1406, -0.0854], [0.5743, 0.0495, 0.3634, -0.2634, -0.1603]],
+        0.05898,
     ),
     "state-epsilon": (
-        [1.14416, 1.17924, 1.07014],
-        [[1.0232, -0.6553, -0.992, 0.053, 0.0778], [0.8835, 0.5297, 0.9236, -0.9262, -0.9648]],
-        0.0066,
+        [1.14973, 1.1721, 1.13542],
+        [[-0.5542, -0.9615, -0.8862, 0.8615, 0.1348], [0.7999, -1.0158, -0.2326, -0.3976, 0.3991]],
+        -0.0368,
     ),
     "act": (
         [74.30518, 55.86925, 41.32285],

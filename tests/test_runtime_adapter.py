@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from doorpass.layout import PRIVILEGED_NAMES
 from doorpass.data import EpisodeStore
 from doorpass.data.windows import WindowDataset
 from doorpass.policy import make_policy
@@ -114,7 +115,7 @@ def test_every_policy_kind_acts_through_the_adapter(kind):
     policy = _policy(kind)
     adapter = PolicyAdapter(TorchPredictor(policy), LOW, HIGH)
     adapter.reset(seed=0)
-    privileged = np.zeros(10, np.float32)
+    privileged = np.zeros(len(PRIVILEGED_NAMES), np.float32)
     actions = [adapter.act(_observation(policy.config, t), privileged) for t in range(3)]
     assert all(a.shape == (17,) and a.dtype == np.float32 for a in actions)
 
@@ -123,7 +124,7 @@ def test_the_adapter_executes_t_a_actions_of_each_chunk_from_the_current_step():
     policy = _policy("state")
     config = policy.config
     observations = [_observation(config, t) for t in range(12)]
-    privileged = np.zeros(10, np.float32)
+    privileged = np.zeros(len(PRIVILEGED_NAMES), np.float32)
     adapter = PolicyAdapter(TorchPredictor(policy), *WIDE)
     adapter.reset(seed=5)
     actions = [adapter.act(o, privileged) for o in observations]
@@ -149,9 +150,9 @@ def test_the_adapter_executes_t_a_actions_of_each_chunk_from_the_current_step():
 def test_act_temporal_ensembling_averages_every_chunk_that_covers_now():
     policy = _policy("act-state")
     coeff = policy.config.temporal_ensemble_coeff
-    privileged = np.zeros(10, np.float32)
+    privileged = np.zeros(len(PRIVILEGED_NAMES), np.float32)
     observations = [_observation(policy.config, t) for t in range(5)]
-    batches = [{"state": torch.from_numpy(o["state"])[None, None], "privileged": torch.zeros(1, 1, 10)} for o in observations]
+    batches = [{"state": torch.from_numpy(o["state"])[None, None], "privileged": torch.zeros(1, 1, len(PRIVILEGED_NAMES))} for o in observations]
     chunks = [policy.predict_chunk(batch)[0] for batch in batches]
     adapter = PolicyAdapter(TorchPredictor(policy), *WIDE)
     adapter.reset(seed=0)

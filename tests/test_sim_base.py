@@ -10,6 +10,7 @@ import pytest
 
 from doorpass.layout import ACTION_NAMES, PRIVILEGED_NAMES, STATE_NAMES, index
 from doorpass.sim import DoorWorld, draw_scene, load_sim_config, names
+from doorpass.sim.robot_mjcf import BASE_KV_LATERAL
 
 
 @pytest.fixture(scope="module")
@@ -49,13 +50,17 @@ def test_lateral_slip_stays_under_1_cm_per_s_in_normal_driving(world):
     assert world.stats.max_lateral_slip < 0.01
 
 
-def test_lateral_slip_under_a_50_newton_side_push_stays_under_1_cm_per_s(world):
+def test_lateral_slip_under_a_50_newton_side_push_is_push_over_side_grip(world):
+    """The wheels' side grip is a finite gain: a steady side push slides the base at push / gain
+    (50 N / 20000 N·s/m = 2.5 mm/s, docs/simulation.md), well under 1 cm/s."""
     _reset_in_open_floor(world)
     base = world.model.body(names.BASE_BODY).id
     world.data.xfrc_applied[base, :3] = (0.0, 50.0, 0.0)
     slips = _drive(world, 0.2, 0.0, 2.0)
-    assert max(slips[5:]) < 0.01  # steady state under the push
-    assert max(slips[5:]) > 0.0  # the wheels' side grip is finite: slip is measured, not forbidden
+    steady = slips[5:]
+    assert min(steady) == pytest.approx(50.0 / BASE_KV_LATERAL, rel=0.05)
+    assert max(steady) == pytest.approx(50.0 / BASE_KV_LATERAL, rel=0.05)
+    assert world.stats.max_lateral_slip == pytest.approx(max(slips), rel=1e-3)  # the world measures it too
 
 
 def test_base_tracks_the_unicycle_model(world):

@@ -83,25 +83,14 @@ def test_pull_without_turning_the_handle_does_not_open(world):
     assert world.door_angle() < 0.01
 
 
-def test_released_from_60_degrees_closes_and_latches_without_slamming(world):
-    _reset_parked(world, door_angle=math.radians(60), latched=False)
-    hinge_dof = world.model.jnt_dofadr[world.model.joint(names.DOOR_HINGE_JOINT).id]
-    peak_speed = 0.0
-    speed_near_shut = 0.0
-    latched_at = None
-    for step in range(int(round(5.0 / world.control_dt))):
-        world.step()
-        speed = abs(float(world.data.qvel[hinge_dof]))
-        peak_speed = max(peak_speed, speed)
-        if world.door_angle() < 0.1:
-            speed_near_shut = max(speed_near_shut, speed)
-        if world.latched():
-            latched_at = (step + 1) * world.control_dt
-            break
-    assert latched_at is not None and latched_at < 4.0
+def test_released_from_60_degrees_closes_and_latches_as_documented(world):
+    """docs/simulation.md: the nominal door let go at 60° peaks at 0.71 rad/s, meets the frame at
+    the 0.15 rad/s latch speed and is latched after 3.0 s."""
+    latched_at, peak, near_shut = _close_from_60_degrees(world, draw_scene(world.config, seed=0))
+    assert latched_at == pytest.approx(3.0, abs=0.05)
     assert world.door_angle() < 0.02
-    assert peak_speed < 1.0  # rad/s: a closer's sweep, not a free swing
-    assert speed_near_shut < 0.3  # latch speed: the door does not slam into the frame
+    assert peak == pytest.approx(0.71, abs=0.01)  # rad/s: a closer's sweep, not a free swing
+    assert near_shut == pytest.approx(0.15, abs=0.01)  # the latch speed: no slam into the frame
 
 
 def test_closing_door_does_not_bounce_open_after_latching(world):
@@ -126,16 +115,26 @@ def test_handle_springs_back_when_released(world):
     assert world.latched()
 
 
-def test_door_held_open_needs_a_plausible_force(world):
-    """Holding the door at 90 degrees takes 10-40 N at the handle (a heavy closer), not 0 or 200."""
+def _held_at_90_degrees(world: DoorWorld, force: float, seconds: float = 2.0) -> float:
+    """Door angle (rad) after ``seconds`` of a steady ``force`` N pulling the grip point open,
+    normal to the leaf, starting at rest at 90°."""
     _reset_parked(world, door_angle=math.radians(90), latched=False)
-    hinge = world.model.joint(names.DOOR_HINGE_JOINT).id
-    cfg = world.config.door
-    spring_torque = cfg.hinge_stiffness * (world.data.qpos[world.model.jnt_qposadr[hinge]] - cfg.hinge_springref)
-    pivot = world.data.site(names.DOOR_HINGE_SITE).xpos[:2]
-    grip = world.data.site(names.HANDLE_GRIP_SITE).xpos[:2]
-    force = spring_torque / np.linalg.norm(grip - pivot)
-    assert 10.0 < force < 40.0
+    m, d = world.model, world.data
+    leaf = m.body(names.DOOR_BODY).id
+    for _ in range(int(round(seconds / world.control_dt))):
+        pull = -force * d.xmat[leaf].reshape(3, 3)[:, 0]  # the leaf's robot-side normal, as it swings
+        d.xfrc_applied[leaf, :3] = pull
+        d.xfrc_applied[leaf, 3:] = np.cross(d.site(names.HANDLE_GRIP_SITE).xpos - d.xipos[leaf], pull)
+        world.step()
+    return world.door_angle()
+
+
+def test_holding_the_door_at_90_degrees_takes_about_17_newtons(world):
+    """docs/simulation.md: about 17 N at the handle holds the door at 90° (a heavy closer); less
+    lets it close, more opens it further (the hinge friction makes the band about 1 N wide)."""
+    assert abs(math.degrees(_held_at_90_degrees(world, 17.5)) - 90.0) < 0.5
+    assert math.degrees(_held_at_90_degrees(world, 15.0)) < 85.0
+    assert math.degrees(_held_at_90_degrees(world, 20.0)) > 95.0
 
 
 def _close_from_60_degrees(world: DoorWorld, scene) -> tuple[float | None, float, float]:
@@ -170,5 +169,6 @@ def test_every_corner_of_the_papers_door_physics_self_closes_without_slamming(wo
         )
         latched_at, peak, near_shut = _close_from_60_degrees(world, scene)
         corner = (mass, damping, stiffness, friction)
-        assert latched_at is not None and latched_at < 5.0, corner
-        assert peak < 1.2 and near_shut < 0.3, corner
+        # docs/simulation.md: latched within 3.5 s, peak at most 0.98 rad/s, 0.18 rad/s near shut
+        assert latched_at is not None and latched_at <= 3.5 + 1e-9, corner
+        assert peak < 0.985 and near_shut < 0.185, corner

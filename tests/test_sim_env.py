@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 import warnings
@@ -12,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import doorpass  # noqa: F401  (registers doorpass/DoorPass-v0)
+import doorpass.sim.env  # noqa: F401  (registers doorpass/DoorPass-v0)
 from doorpass.layout import ACTION_NAMES, CAMERAS, PRIVILEGED_NAMES, STATE_NAMES, index
 from doorpass.sim import draw_scene, names
 
@@ -24,10 +25,30 @@ def env():
     env.close()
 
 
-def test_import_doorpass_registers_the_env_without_importing_mujoco():
-    code = "import sys, doorpass, gymnasium; assert 'doorpass/DoorPass-v0' in gymnasium.registry; print('mujoco' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+def _fresh_python(code: str) -> list:
+    """What ``code`` prints as JSON, run by a new interpreter with ``MUJOCO_GL`` unset."""
+    environment = {key: value for key, value in os.environ.items() if key != "MUJOCO_GL"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=environment)
+    return json.loads(out.stdout)
+
+
+def test_importing_doorpass_and_its_configs_has_no_side_effects():
+    code = (
+        "import json, os, sys, doorpass, doorpass.sim, doorpass.sim.config, doorpass.sim.scene, doorpass.sim.names\n"
+        "print(json.dumps([os.environ.get('MUJOCO_GL'), [m for m in ('gymnasium', 'mujoco') if m in sys.modules]]))"
+    )
+    assert _fresh_python(code) == [None, []]
+
+
+def test_the_env_module_registers_the_env_and_the_world_renders_headless_by_default():
+    code = (
+        "import json, os, gymnasium, doorpass.sim.env\n"
+        "env = gymnasium.make('doorpass/DoorPass-v0', preset='none', overrides=['images.height=12', 'images.width=16'])\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "print(json.dumps([os.environ.get('MUJOCO_GL'), list(obs['head'].shape), float(obs['head'].std())]))"
+    )
+    gl, shape, spread = _fresh_python(code)
+    assert gl == "egl" and shape == [12, 16, 3] and spread > 0.0
 
 
 def test_reset_and_step_give_images_state_and_stage_info(env):
@@ -42,8 +63,9 @@ def test_reset_and_step_give_images_state_and_stage_info(env):
     world = env.unwrapped.world
     obs, reward, terminated, truncated, info = env.step(world.hold_action())
     assert info["privileged"].shape == (len(PRIVILEGED_NAMES),)
-    for key in ("handle_turned", "unlatched", "max_door_angle", "passed", "success", "failure", "stats"):
+    for key in ("handle_turned", "unlatched", "passed", "success", "failure", "stats"):
         assert key in info
+    assert info["stats"]["max_door_angle"] == pytest.approx(0.0, abs=1e-3)
     assert info["privileged"][index(PRIVILEGED_NAMES, "latched")] == 1.0
     assert (reward, terminated, truncated, info["success"], info["failure"]) == (0.0, False, False, False, None)
 
@@ -137,7 +159,9 @@ def test_driving_into_the_wall_is_a_breaking_collision(env):
         if terminated:
             break
     assert terminated and info["failure"] == "collision"
-    assert info["stats"]["breaking_contact"].endswith("wall_right")
+    assert info["stats"]["breaking_contact"].endswith(f"/{names.WALL_GEOMS[1]}")  # the handle side's wall
+    # the robot's body on the wall is both a watched and an unintended contact, counted once per step
+    assert 1 <= info["stats"]["collision_events"] <= info["stats"]["contact_steps"]
 
 
 def test_same_seed_gives_the_same_scene_and_first_frame():
@@ -199,4 +223,4 @@ def test_robot_in_its_home_pose_fits_through_the_open_doorway(env):
         if terminated:
             break
     assert info["success"] and info["failure"] is None
-    assert info["stats"]["contact_steps"] == 0
+    assert info["stats"]["contact_steps"] == info["stats"]["collision_events"] == 0

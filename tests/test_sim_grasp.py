@@ -120,6 +120,8 @@ def test_fingers_close_on_the_lever_and_stop_at_it(world):
     closure = world.state()[index(STATE_NAMES, "right_gripper")]
     assert 0.55 < closure < 0.9  # the lever (22 mm) keeps the pads apart: no passing through
     assert _finger_handle_force(world) > 40.0  # both pads squeeze it
+    # pads on the lever are the task: neither a watched contact nor an unintended one
+    assert world.stats.contact_steps == world.stats.collision_events == 0
 
 
 def test_gripper_turns_the_handle_and_drags_the_door_open(world):

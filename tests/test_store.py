@@ -235,7 +235,7 @@ def test_frames_read_from_shard_files_equal_what_zarr_reads(tmp_path, steps):
     key = store.write(episode).key
     reader = EpisodeStore.open(tmp_path / "s.zarr")
     # The layout pack_episode writes is the one the direct reader takes (else reads go through zarr).
-    assert FrameShards.of(tmp_path / "s.zarr" / "episodes" / key / "images" / "head") is not None
+    assert FrameShards.of(reader.files, f"episodes/{key}/images/head") is not None
     zarr_array = zarr.open_group(str(tmp_path / "s.zarr"), mode="r")[f"episodes/{key}/images/head"]
     rng = np.random.default_rng(0)
     ranges = [(0, steps), (0, 1), (steps - 1, steps), (steps, steps)] + [
@@ -248,7 +248,7 @@ def test_frames_read_from_shard_files_equal_what_zarr_reads(tmp_path, steps):
 
 
 def test_abandoned_staging_is_removed_even_when_the_host_name_has_dots(tmp_path, monkeypatch):
-    monkeypatch.setattr("doorpass.data.store.socket.gethostname", lambda: "node7.cluster.local")
+    monkeypatch.setattr("doorpass.data.local_files.socket.gethostname", lambda: "node7.cluster.local")
     path = tmp_path / "s.zarr"
     EpisodeStore.open_for_writing(path, SHAPES, "paper")
     dead = subprocess.Popen([sys.executable, "-c", "pass"])

@@ -7,20 +7,58 @@ import pytest
 
 from doorpass.config import available_presets, config_to_dict
 from doorpass.errors import ConfigError
+from doorpass.layout import CAMERAS, PRIVILEGED_NAMES
 from doorpass.policy.config import ACTConfig, DiffusionConfig
 from doorpass.policy.normalize import FeatureStats
 from doorpass.policy.registry import make_policy
-from doorpass.services.trainer.config import TrainConfig, load_train_config, resolve_policy_config
+from doorpass.services.trainer.config import load_train_config, resolve_policy_config
 
 PAPER_TABLE = ("paper", "shared-encoder", "denoise-100", "denoise-30", "denoise-20", "denoise-10", "act")
 
 
-def test_the_paper_preset_is_the_dataclass_defaults():
-    assert load_train_config("paper") == TrainConfig()
-    policy = resolve_policy_config(TrainConfig())
-    assert policy == DiffusionConfig()
-    assert (policy.n_obs_steps, policy.horizon, policy.n_action_steps, policy.num_train_timesteps) == (3, 16, 8, 100)
-    assert TrainConfig().steps == 100_000
+PAPER_PROTOCOL = {
+    "policy": "paper", "steps": 100_000, "batch_size": 64, "checkpoint_every": 20_000, "seed": 0,
+    "optimizer.lr": 1.0e-4, "optimizer.betas": [0.95, 0.999], "optimizer.weight_decay": 1.0e-6,
+    "optimizer.warmup_steps": 500, "optimizer.final_lr_fraction": 0.0, "optimizer.max_grad_norm": None,
+    "ema.enabled": True, "ema.power": 0.75, "ema.max_decay": 0.9999, "bf16": True,
+}  # fmt: skip
+"""The paper's training protocol with diffusion_policy's optimizer (``docs/training.md``), written out."""
+
+PAPER_POLICY = {
+    "n_obs_steps": 3, "horizon": 16, "n_action_steps": 8, "down_dims": [256, 512, 1024],
+    "num_train_timesteps": 100, "num_inference_steps": 10, "prediction_type": "epsilon",
+    "beta_schedule": "cosine", "encoder.backbone": "resnet18", "encoder.share_across_cameras": False,
+}  # fmt: skip
+"""The paper's diffusion policy (``docs/policies.md``), written out."""
+
+
+def _flat(config) -> dict:
+    """``config_to_dict`` of a config as ``{"a.b": value}``."""
+    return _flat_mapping(config_to_dict(config))
+
+
+def _flat_mapping(mapping: dict) -> dict:
+    out = {}
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            out.update({f"{key}.{sub}": item for sub, item in _flat_mapping(value).items()})
+        else:
+            out[key] = value
+    return out
+
+
+def _differences(config, reference) -> dict:
+    """``{"a.b": (config's value, reference's value)}`` where two configs differ."""
+    mine, theirs = _flat(config), _flat(reference)
+    return {key: (mine.get(key), theirs.get(key)) for key in mine.keys() | theirs.keys() if mine.get(key) != theirs.get(key)}
+
+
+def test_the_paper_preset_holds_the_papers_protocol_and_policy():
+    paper = load_train_config("paper")
+    assert {key: _flat(paper)[key] for key in PAPER_PROTOCOL} == PAPER_PROTOCOL
+    policy = resolve_policy_config(paper)
+    assert isinstance(policy, DiffusionConfig) and policy.cameras == CAMERAS
+    assert {key: _flat(policy)[key] for key in PAPER_POLICY} == PAPER_POLICY
 
 
 def test_every_row_of_the_paper_table_and_the_small_presets_exist():
@@ -29,18 +67,27 @@ def test_every_row_of_the_paper_table_and_the_small_presets_exist():
 
 @pytest.mark.parametrize("k", [100, 30, 20, 10])
 def test_denoising_ablations_train_and_infer_with_k_steps(k):
-    """The table's rows: K denoising steps in training and at inference (so inference time falls)."""
-    policy = resolve_policy_config(load_train_config(f"denoise-{k}"))
-    paper = config_to_dict(DiffusionConfig())
-    assert policy.num_train_timesteps == k and policy.num_inference_steps == k
-    changed = {key for key, value in config_to_dict(policy).items() if paper[key] != value}
-    assert changed <= {"num_train_timesteps", "num_inference_steps"}
+    """The table's rows: the paper's run, but K denoising steps in training and at inference."""
+    paper, ablation = load_train_config("paper"), load_train_config(f"denoise-{k}")
+    assert _differences(ablation, paper) == {"policy": (f"denoise-{k}", "paper")}
+    changed = _differences(resolve_policy_config(ablation), resolve_policy_config(paper))
+    expected = {"num_train_timesteps": (k, 100), "num_inference_steps": (k, 10)}
+    assert changed == {key: values for key, values in expected.items() if values[0] != values[1]}
 
 
-def test_shared_encoder_and_act_and_state_differ_from_paper_where_they_should():
-    assert resolve_policy_config(load_train_config("shared-encoder")).encoder.share_across_cameras
+def test_shared_encoder_act_and_state_differ_from_paper_where_they_should_and_nowhere_else():
+    paper = load_train_config("paper")
+    shared = load_train_config("shared-encoder")
+    assert _differences(shared, paper) == {"policy": ("shared-encoder", "paper")}
+    assert _differences(resolve_policy_config(shared), resolve_policy_config(paper)) == {
+        "encoder.share_across_cameras": (True, False)
+    }
     act = load_train_config("act")
-    assert isinstance(resolve_policy_config(act), ACTConfig) and not act.ema.enabled
+    assert isinstance(resolve_policy_config(act), ACTConfig)
+    assert _differences(act, paper) == {  # ACT's own settings (Zhao et al. 2023)
+        "policy": ("act", "paper"), "batch_size": (8, 64), "optimizer.lr": (1.0e-5, 1.0e-4),
+        "optimizer.weight_decay": (1.0e-4, 1.0e-6), "optimizer.warmup_steps": (0, 500), "ema.enabled": (False, True),
+    }  # fmt: skip
     state = resolve_policy_config(load_train_config("state"))
     assert state.cameras == () and state.use_privileged
 
@@ -60,6 +107,6 @@ def test_overrides_reach_the_policy_and_unknown_keys_are_refused():
 def test_small_presets_build_and_count_their_parameters(name):
     rng = np.random.default_rng(0)
     stats = {key: FeatureStats.from_array(rng.normal(size=(8, dim))) for key, dim in (("state", 20), ("action", 17))}
-    stats["privileged"] = FeatureStats.from_array(rng.normal(size=(8, 10)))
+    stats["privileged"] = FeatureStats.from_array(rng.normal(size=(8, len(PRIVILEGED_NAMES))))
     policy = make_policy(resolve_policy_config(load_train_config(name)), stats)
     assert policy.parameter_count() == policy.parameter_count(trainable_only=True) > 100_000

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from doorpass.layout import PRIVILEGED_NAMES
 from doorpass.data.store import EpisodeStore
 from doorpass.data.schema import StoreShapes
 from doorpass.data.synthetic import synthetic_episode
@@ -107,7 +108,7 @@ def test_dataset_samples_match_the_episode_arrays_with_padding(small_store):
 def test_state_preset_samples_carry_privileged_state_and_no_images(small_store):
     data = WindowDataset(small_store, load_policy_config("state"))
     sample = data[5]
-    assert "images" not in sample and sample["privileged"].shape == (3, 10)
+    assert "images" not in sample and sample["privileged"].shape == (3, len(PRIVILEGED_NAMES))
     stats = data.stats()
     assert set(stats) == {"state", "action", "privileged"}
     every_action = np.concatenate([small_store.read(k, "action") for k in small_store.keys()])

@@ -26,6 +26,7 @@ from doorpass.wire import (
     hold_action,
 )
 from doorpass.wire.frame import PREFIX
+from doorpass.layout import PRIVILEGED_NAMES
 
 
 def observation(**changes) -> Observation:
@@ -38,7 +39,7 @@ def observation(**changes) -> Observation:
         episode=EpisodeMark(2, 441693451, 17),
         request=True,
         state=rng.uniform(0.0, 0.9, 20).astype(np.float32),
-        privileged=rng.uniform(0.0, 0.9, 10).astype(np.float32),
+        privileged=rng.uniform(0.0, 0.9, len(PRIVILEGED_NAMES)).astype(np.float32),
         images={
             "head": rng.integers(0, 256, (6, 8, 3), dtype=np.uint8),
             "left_wrist": rng.integers(0, 256, (6, 8, 3), dtype=np.uint8),
@@ -124,7 +125,7 @@ def test_the_prefix_is_checked_before_anything_is_parsed():
         ("out_of_range", lambda h: {**h, "seq": -1}, "outside 0 .. 2**63 - 1"),
         ("out_of_range", lambda h: {**h, "stamp_ns": 2**64}, "outside 0 .. 2**63 - 1"),
         ("out_of_range", lambda h: {**h, "state": [0.0] * 5 + [3.0] + [0.0] * 14}, "(lift) = 3 is outside"),
-        ("out_of_range", lambda h: {**h, "privileged": [9.0] + [0.0] * 9}, "(door_angle)"),
+        ("out_of_range", lambda h: {**h, "privileged": [9.0] + [0.0] * (len(PRIVILEGED_NAMES) - 1)}, "(door_angle)"),
         ("not_finite", lambda h: {**h, "state": [1e39] + [0.0] * 19}, "(odom_x) is not a finite float32"),
         ("bad_robot_id", lambda h: {**h, "robot": "r/1"}, "not a robot id"),
         ("bad_image", lambda h: {**h, "images": {**h["images"], "head": {**h["images"]["head"], "encoding": "bgr8"}}}, "only 'rgb8'"),

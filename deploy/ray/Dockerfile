@@ -1,5 +1,8 @@
-# Image for every node of a doorpass Ray cluster (head and rollout workers).
+# Image for every node of a doorpass Ray cluster (head, rollout and training workers), named by
+# deploy/ray/raycluster.yaml:
 #   docker build -f deploy/ray/Dockerfile -t doorpass:0.1.0 .
+# The same image runs on GPU nodes: torch's wheels from PyPI carry the CUDA libraries, and the
+# node's NVIDIA container runtime provides the driver.
 FROM rayproject/ray:2.61.0-py311
 # Mesa's EGL for offscreen MuJoCo rendering on CPUs: libegl1 is only glvnd's dispatcher, the
 # Mesa EGL vendor (libegl-mesa0) and its software rasterizer (libgl1-mesa-dri) are named because

@@ -4,8 +4,9 @@ Episode ``i`` of a collection is drawn from the collection seed and ``i`` alone,
 in the store, so the same command gives the same episodes on any number of workers or machines,
 and running it again completes what is missing and duplicates nothing. Rollouts run anywhere in
 the cluster; their episodes come back through Ray's object store to this process, the single
-writer, so only this machine needs the store's filesystem (``docs/cluster.md``); workers compress
-their episodes before sending them, so the writer only writes files.
+writer, so only this machine needs the store's filesystem or object storage credentials
+(``docs/cluster.md``, ``docs/store.md``); workers compress their episodes before sending them, so
+the writer only writes files.
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from doorpass.commandline import progress
 from doorpass.data import EpisodeStore, StoreShapes, parse_key
 from doorpass.data.store import Kind, WriteResult
 from doorpass.errors import DoorpassError
+from doorpass.progress import ProgressMeter
 
 HELD_OUT_SCENARIOS: tuple[str, ...] = ("unseen_colors",)
 """Scenarios kept for evaluation: never collected as training data."""
@@ -35,7 +36,8 @@ class CollectionError(DoorpassError):
 class CollectionRequest:
     """One collection: which episodes, how they are made, where they go."""
 
-    store: Path
+    store: str | Path
+    """The store's directory or ``s3://bucket/prefix`` URL."""
     episodes: int
     """Collection size N: episodes 0 .. N-1."""
     workers: int
@@ -63,7 +65,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise CollectionError(f"unknown scenario '{args.scenario}' (collections use: {', '.join(usable)})")
     sim_config = load_sim_config(args.preset, args.overrides)
     request = CollectionRequest(
-        store=Path(args.store),
+        store=args.store,
         episodes=args.episodes,
         workers=args.workers,
         seed=args.seed,
@@ -73,15 +75,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         shapes=StoreShapes.for_images(sim_config.images.height, sim_config.images.width),
     )
     # Refuse a wrong store, and find a finished collection, before spending seconds on Ray.
-    EpisodeStore.check_writable(request.store, request.shapes, request.preset)
+    existing = EpisodeStore.check_writable(request.store, request.shapes, request.preset)
     from doorpass.expert.action_noise import ActionNoiseConfig
     from doorpass.expert.rollout import run_episode
 
     rollout = run_episode
     if args.action_noise > 0:
         rollout = functools.partial(run_episode, action_noise=ActionNoiseConfig(scale=args.action_noise))
-    if (request.store / "zarr.json").is_file():
-        if not missing_indices(EpisodeStore.open(request.store), request.seed, request.episodes):
+    if existing is not None:
+        if not missing_indices(existing, request.seed, request.episodes):
             return {**collect(request, rollout), "action_noise": args.action_noise}
     with ray_cluster(cluster_address(args.ray_address), num_cpus=args.workers):
         return {**collect(request, rollout), "action_noise": args.action_noise}
@@ -110,12 +112,13 @@ def collect(request: CollectionRequest, rollout: Any) -> dict[str, Any]:
     rollout_seconds = 0.0
     nodes: set[str] = set()
     errors: list[str] = []
-    for result, collection in progress(
-        _run_and_write(request, rollout, todo, store, errors), total=len(todo), desc="episodes"
-    ):
-        written.append(result)
-        rollout_seconds += collection["rollout_seconds"]
-        nodes.add(collection["node_id"])
+    already = request.episodes - len(todo)
+    with ProgressMeter("collect", request.episodes, "episodes", initial=already) as meter:
+        for result, collection in _run_and_write(request, rollout, todo, store, errors):
+            written.append(result)
+            rollout_seconds += collection["rollout_seconds"]
+            nodes.add(collection["node_id"])
+            meter.advance(note=f"{sum(r.success for r in written)} successful")
     seconds = time.perf_counter() - started
     if errors:
         raise CollectionError(

@@ -21,9 +21,10 @@ import numpy as np
 import zarr
 from zarr.storage import LocalStore
 
-from doorpass.commandline import progress
+from doorpass.progress import progress
 from doorpass.data import SCHEMA_VERSION, EpisodeStore, StoreError, parse_key
 from doorpass.data.episode_io import directory_bytes
+from doorpass.data.location import store_location
 from doorpass.data.schema import IMAGES, VECTOR_ARRAYS
 
 EXPORT_ATTR = "doorpass_export"
@@ -130,7 +131,7 @@ def _write_replay_buffer(store: EpisodeStore, keys: list[str], path: Path) -> in
             target[start : start + int(length)] = store.read(key, name)
         start += int(length)
     root.attrs[EXPORT_ATTR] = {
-        "source_store": str(store.path.resolve()),
+        "source_store": store_location(store.path),
         "source_schema_version": SCHEMA_VERSION,
         "fingerprint": store.fingerprint(keys),
         "episode_keys": keys,

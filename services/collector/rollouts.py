@@ -1,7 +1,10 @@
 """The Ray task that runs one expert rollout on whichever node Ray picks.
 
-The task builds its simulator and renderer inside the worker process (a renderer made before a
-fork deadlocks), so nothing but the config and two integers travels to it. It packs the finished
+The task's rollout builds its simulator and renderer inside the worker process (a renderer made
+before a fork deadlocks), so nothing but the config and two integers travels to it. Ray keeps its
+worker processes between tasks, and :func:`doorpass.expert.rollout.run_episode` keeps its world
+there, so each worker compiles the model and makes its renderer once per simulation config, not
+once per episode (``bench/bench_rollout_compile.py``). It packs the finished
 episode (compresses it into the files of its zarr group) where it was made, and that travels back
 through Ray's object store to the single writer: workers need no access to the store's filesystem,
 and the writer only writes files.

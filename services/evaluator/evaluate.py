@@ -2,13 +2,13 @@
 
 Episodes run on :class:`~doorpass.services.evaluator.workers.EvaluationWorker` actors (``--workers``
 of them, local Ray by default or a cluster by address); each checkpoint's figures are logged at
-its training step (:mod:`.records`). A progress line on stderr follows every episode.
+its training step (:mod:`.records`). Progress (episodes done, passed, time left) goes to stderr
+(:mod:`doorpass.progress`).
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -18,6 +18,7 @@ from typing import Any
 
 from doorpass.errors import DoorpassError
 from doorpass.layout import CAMERAS, STATE_NAMES
+from doorpass.progress import ProgressMeter
 from doorpass.services.evaluator.records import EvaluationRecorder, evaluation_key, figures
 from doorpass.services.evaluator.sources import (
     Checkpoint,
@@ -162,7 +163,7 @@ def run_episodes(
     videos: dict[int, bytes] = {}
     queue = list(range(plan.episodes))
     pending: dict[Any, tuple[Any, int]] = {}
-    started = time.perf_counter()
+    meter = ProgressMeter(f"eval {label}", plan.episodes, "episodes")
     try:
         for worker in workers:
             if queue:
@@ -178,11 +179,12 @@ def run_episodes(
             outcomes[index] = outcome
             if video is not None:
                 videos[index] = video
-            _progress(label, outcomes, plan.episodes, started)
+            meter.advance(note=f"{sum(o['success'] for o in outcomes.values())} passed")
             if queue and not should_stop():
                 next_index = queue.pop(0)
                 pending[worker.run.remote(plan.seed, next_index, plan.videos)] = (worker, next_index)
     finally:
+        meter.close()
         ray.wait([worker.close.remote() for worker in workers], num_returns=len(workers), timeout=10)
         for worker in workers:  # closed (their scratch folders gone) or, past the timeout, ended anyway
             ray.kill(worker)
@@ -203,14 +205,6 @@ def _chosen_videos(outcomes: list[dict[str, Any]], videos: dict[int, bytes]) -> 
         if first is not None:
             chosen[name] = videos[first]
     return chosen
-
-
-def _progress(label: str, outcomes: dict[int, dict[str, Any]], total: int, started: float) -> None:
-    done = len(outcomes)
-    successes = sum(o["success"] for o in outcomes.values())
-    left = (time.perf_counter() - started) / done * (total - done)
-    end = "\r" if sys.stderr.isatty() and done < total else "\n"
-    print(f"eval {label}: {done}/{total} episodes, {successes} passed, ~{left:.0f} s left", end=end, file=sys.stderr)
 
 
 def _cause(error: BaseException) -> str:

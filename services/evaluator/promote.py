@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from doorpass.data.location import is_object_url
 from doorpass.errors import RefusedError
 from doorpass.services.evaluator.evaluate import EpisodePlan, check_policy_fits, run_episodes
 from doorpass.services.evaluator.records import figures
@@ -171,10 +172,12 @@ def check_alias(alias: str) -> None:
         )
 
 
-def _calibration_store(training_run: Any, flag: str | None, precision: str) -> Path | None:
+def _calibration_store(training_run: Any, flag: str | None, precision: str) -> str | Path | None:
     """The store int8 calibrates on (``--store``, else the run's training store), also used to check
     any artifact against PyTorch; ``None`` for fp32 when the run's store is gone."""
     text = flag or training_run.data.tags.get(DATASET_STORE_TAG)
+    if text and is_object_url(text):
+        return text  # opening it says what is wrong, if anything
     path = Path(text).expanduser() if text else None
     if path is not None and path.exists():
         return path

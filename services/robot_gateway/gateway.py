@@ -7,7 +7,8 @@ Threads (``docs/gateway.md`` describes the timing):
 * the worker feeds them to the predictor in order and, when the robot asked for a chunk, predicts
   one for the newest observation and publishes it; it swaps in a newly loaded model between chunks;
 * the watchdog publishes a safe stop when observations stop coming;
-* the alias poller (``NAME@ALIAS`` models) loads a version the alias moved to, in the background.
+* the alias poller (``NAME@ALIAS`` models) loads a version the alias moved to, in the background;
+  while the registry does not answer, the loaded version keeps serving and status says so.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 
 from doorpass.errors import DoorpassError
 from doorpass.services.robot_gateway.intake import ModelInputs, ObservationGate
-from doorpass.services.robot_gateway.models import LoadedModel, ModelError, ModelSource
+from doorpass.services.robot_gateway.models import LoadedModel, ModelError, ModelSource, RegistryUnreachable
 from doorpass.services.robot_gateway.status import GatewayStats
 from doorpass.services.robot_gateway.watchdog import Watchdog
 from doorpass.wire import (
@@ -90,6 +91,11 @@ class Gateway:
         self._next: LoadedModel | None = None
         self._update: dict[str, Any] | None = None
         """The newest alias move: ``{"version", "state": loading | failed, "error"}``; ``None`` when served."""
+        self._refused: str | None = None
+        """A version that failed to load: not tried again until the alias moves elsewhere."""
+        self._registry_reachable: bool | None = True if source.follows_alias else None
+        """Whether the newest look at the registry got an answer (``None``: a folder, no registry)."""
+        self._registry_error: str | None = None
         self._pending: deque[_Taken] = deque()
         self._request = False
         self._busy = False
@@ -182,6 +188,8 @@ class Gateway:
                     "n_action_steps": config.n_action_steps,
                 },
                 "model_update": None if self._update is None else dict(self._update),
+                "registry_reachable": self._registry_reachable,
+                "registry_error": self._registry_error,
                 **self.stats.to_json(),
                 "watchdog": self.watchdog.to_json(),
                 "episode": None if self._episode is None else {"session": self._episode[0], "id": self._episode[1]},
@@ -340,28 +348,54 @@ class Gateway:
         while not self._stop.wait(self.config.poll_alias_s):
             try:
                 version = self.source.current_version()
-            except ModelError as error:
+            except RegistryUnreachable as error:
+                self._registry_seen(error)
+                continue
+            except ModelError as error:  # the registry answered: the alias points nowhere
+                self._registry_seen(None)
                 with self._cond:
                     self._update = {"version": None, "state": "failed", "error": str(error)}
                 continue
+            self._registry_seen(None)
             with self._cond:
                 serving = self._model.model.version
-                tried = None if self._update is None else self._update["version"]
-            if version in (serving, tried):
-                continue
-            with self._cond:
+                loading = self._update["version"] if self._update and self._update["state"] == "loading" else None
+                if version == serving:  # nothing to do; an earlier failure is history
+                    self._update, self._refused = None, None
+                if version in (serving, loading, self._refused):
+                    continue
                 self._update = {"version": version, "state": "loading", "error": None}
             print(f"gateway: alias moved to version {version}: loading it", file=sys.stderr)
             try:
                 loaded = self.source.load(version)
+            except RegistryUnreachable as error:  # cut off mid-download: tried again at the next look
+                self._registry_seen(error)
+                with self._cond:
+                    self._update = {"version": version, "state": "failed", "error": str(error)}
+                continue
             except ModelError as error:
                 print(f"gateway: version {version} does not load, still serving {serving}: {error}", file=sys.stderr)
                 with self._cond:
                     self._update = {"version": version, "state": "failed", "error": str(error)}
+                    self._refused = version
                 continue
             with self._cond:
                 self._next = loaded
                 self._cond.notify()
+
+    def _registry_seen(self, error: RegistryUnreachable | None) -> None:
+        """Record whether the newest look at the registry got an answer (``error`` if not); logs one
+        line when that changes, not at every look."""
+        reachable = error is None
+        with self._cond:
+            was = self._registry_reachable
+            self._registry_reachable = reachable
+            self._registry_error = None if reachable else str(error)
+            serving = self._model.model.version
+        if was and not reachable:
+            print(f"gateway: registry unreachable, still serving version {serving}: {error}", file=sys.stderr)
+        elif reachable and not was:
+            print(f"gateway: registry reachable again, serving version {serving}", file=sys.stderr)
 
 
 def _policy_input(config, observation: Observation) -> dict[str, object]:

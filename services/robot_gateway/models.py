@@ -3,6 +3,10 @@
 ``--model NAME@ALIAS`` (or ``models:/NAME@ALIAS``) names a registry alias: the gateway serves the
 version it points to and, polled, follows it when it moves. ``--model FOLDER`` serves a checkpoint
 or deployment folder as it is. Either way the folder is read by :func:`doorpass.runtime.load_predictor`.
+
+A look at the registry either gets an answer (a version, or "no such model, alias or version") or
+does not (connection refused, timeout, a server error): the second is :class:`RegistryUnreachable`,
+which the gateway rides out by serving what it has.
 """
 
 from __future__ import annotations
@@ -19,8 +23,22 @@ from doorpass.wire import ModelName
 _ALIASED = re.compile(r"^(?:models:/)?(?P<name>[^@/\s]+)@(?P<alias>[A-Za-z0-9_-]+)$")
 
 
+_NOT_FOUND_CODES = frozenset({"RESOURCE_DOES_NOT_EXIST", "INVALID_PARAMETER_VALUE"})
+"""MLflow's error codes when the registry answered that what was asked for does not exist."""
+
+
 class ModelError(DoorpassError):
     """The model to serve does not exist, cannot be downloaded, or does not load."""
+
+
+class RegistryUnreachable(ModelError):
+    """The registry gave no answer: the tracking server is down, unreachable, or failing."""
+
+
+def _registry_answered(error: BaseException) -> bool:
+    """Whether ``error`` is the registry's answer that a model, alias or version does not exist
+    (rather than a failure to get any answer)."""
+    return getattr(error, "error_code", None) in _NOT_FOUND_CODES
 
 
 @dataclass(frozen=True)
@@ -73,12 +91,17 @@ class ModelSource:
         return self.spec.alias is not None
 
     def current_version(self) -> str | None:
-        """The version the alias points to now (``None`` for a folder); :class:`ModelError` if none."""
+        """The version the alias points to now (``None`` for a folder); :class:`ModelError` if none,
+        :class:`RegistryUnreachable` if the registry did not answer."""
         if self.spec.alias is None:
             return None
         try:
             version = model_version(self.tracking_uri, f"models:/{self.spec.name}@{self.spec.alias}")
         except Exception as error:  # MLflow raises several types for unknown models, aliases, servers
+            if not _registry_answered(error):
+                raise RegistryUnreachable(
+                    f"--model {self.spec.text}: the registry at {self.tracking_uri} does not answer ({first_line(error)})"
+                ) from None
             raise ModelError(
                 f"--model {self.spec.text}: no version of '{self.spec.name}' has alias '{self.spec.alias}' "
                 f"at {self.tracking_uri} ({first_line(error)})"
@@ -111,13 +134,25 @@ class ModelSource:
         return folder, str(folder)
 
     def _download(self, version: str) -> tuple[Path, str]:
-        """(local folder, source URI) of registered ``version``."""
+        """(local folder, source URI) of registered ``version``; :class:`RegistryUnreachable` if the
+        registry stopped answering (a download cut off by the server going away is retried later)."""
         uri = f"models:/{self.spec.name}/{version}"
         try:
-            source = model_version(self.tracking_uri, uri).source
+            source = self._source_of(uri, version)
             folder = resolve_policy_source(uri, self.tracking_uri, self.scratch / f"version_{version}", flag="--model")
         except PolicySourceError as error:
+            self._source_of(uri, version)  # raises RegistryUnreachable if that is why the download failed
             raise ModelError(str(error)) from None
-        except Exception as error:  # MLflow raises several types for unknown versions and servers
-            raise ModelError(f"version {version} of '{self.spec.name}': {first_line(error)}") from None
         return folder, source
+
+    def _source_of(self, uri: str, version: str) -> str:
+        """The artifact URI registered ``version`` was made from."""
+        try:
+            return model_version(self.tracking_uri, uri).source
+        except Exception as error:  # MLflow raises several types for unknown versions and servers
+            if not _registry_answered(error):
+                raise RegistryUnreachable(
+                    f"version {version} of '{self.spec.name}': the registry at {self.tracking_uri} does not answer "
+                    f"({first_line(error)})"
+                ) from None
+            raise ModelError(f"version {version} of '{self.spec.name}': {first_line(error)}") from None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import tempfile
@@ -16,11 +17,18 @@ from doorpass.services.robot_gateway.models import ModelSource, ModelSpec
 from doorpass.tracking import resolve_tracking_uri
 from doorpass.wire import DEFAULT_GATEWAY_ENDPOINT, SessionConfig, check_robot_id
 
+REGISTRY_HTTP_DEFAULTS = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_TIMEOUT": "10"}
+"""MLflow's HTTP retries and timeout (s) for the gateway unless the environment sets them: with
+MLflow's own (7 retries, 120 s) a look at a registry that went away takes minutes; with these about
+5 s when the server is down, 35 s when its host does not answer, so status tells the truth soon."""
+
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Handler of ``doorpass gateway serve``; returns the summary once stopped."""
     robot_id = check_robot_id(args.robot)
     spec = ModelSpec.parse(args.model)
+    for name, value in REGISTRY_HTTP_DEFAULTS.items():
+        os.environ.setdefault(name, value)
     tracking_uri = resolve_tracking_uri(args.tracking_uri) if spec.alias is not None else ""
     session = SessionConfig(
         listen=tuple(args.listen or ()),

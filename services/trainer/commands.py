@@ -17,7 +17,7 @@ from doorpass.commandline import (
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     train = subparsers.add_parser("train", help="a training run tracked in MLflow")
-    train.add_argument("--store", required=True, help="path of the zarr store to train on")
+    train.add_argument("--store", required=True, help="the zarr store to train on: a directory or s3://BUCKET/PREFIX")
     train.add_argument("--config", default="paper", help="train preset under configs/train (default: paper)")
     train.add_argument("--steps", type=positive_int, default=None, help="training steps (default: the preset's)")
     train.add_argument("--batch-size", type=positive_int, default=None, help="batch size (default: the preset's)")

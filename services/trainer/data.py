@@ -1,7 +1,8 @@
 """Which episodes a run trains on, their training windows, and the loader that feeds them.
 
 The episode set is read from the store when a run starts (or resumes) and again at every checkpoint,
-so a run trains on a store that is still being collected into; its fingerprint is logged with the
+so a run trains on a store that is still being collected into, in a directory or on object storage
+(``s3://bucket/prefix``, ``docs/store.md``); its fingerprint is logged with the
 run each time it changes. Normalization statistics are computed once, when a run starts from
 scratch, and then travel inside the model.
 """
@@ -18,6 +19,7 @@ import numpy as np
 import torch
 
 from doorpass.data import EpisodeStore, StoreError, parse_key
+from doorpass.data.location import store_location
 from doorpass.data.windows import WindowDataset
 from doorpass.errors import DoorpassError
 from doorpass.policy.config import PolicyConfig
@@ -34,7 +36,8 @@ class TrainingDataError(DoorpassError):
 class EpisodeSet:
     """The episodes of one store a run trains on."""
 
-    store: Path
+    store: str
+    """The store's absolute path or ``s3://`` URL (:func:`doorpass.data.location.store_location`)."""
     keys: tuple[str, ...]
     fingerprint: str
     steps: int
@@ -58,13 +61,13 @@ def select_episodes(store_path: str, config: TrainConfig) -> EpisodeSet:
             f"{config.data.min_episodes} (data.min_episodes)"
         )
     steps = sum(store.steps(key) for key in keys)
-    return EpisodeSet(Path(store_path).resolve(), tuple(keys), store.fingerprint(keys), steps)
+    return EpisodeSet(store_location(store_path), tuple(keys), store.fingerprint(keys), steps)
 
 
 def dataset_tags(episodes: EpisodeSet) -> dict[str, Any]:
     """MLflow tags naming the data a run trains on."""
     return {
-        DATASET_STORE_TAG: str(episodes.store),
+        DATASET_STORE_TAG: episodes.store,
         "doorpass.dataset.fingerprint": episodes.fingerprint,
         "doorpass.dataset.episodes": len(episodes.keys),
         "doorpass.dataset.steps": episodes.steps,
@@ -130,6 +133,8 @@ def batches(
         num_workers=num_workers,
         prefetch_factor=prefetch_factor if num_workers > 0 else None,
         persistent_workers=num_workers > 0,
+        # a store whose client cannot be forked: workers start from a fresh forkserver process
+        multiprocessing_context=None if dataset.store.files.fork_safe or num_workers == 0 else "forkserver",
         pin_memory=torch.cuda.is_available(),
         generator=torch.Generator().manual_seed(seed),  # worker seeds; keeps the global RNG untouched
     )

@@ -21,12 +21,12 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from doorpass.commandline import progress
 from doorpass.config import config_from_mapping
 from doorpass.errors import DoorpassError
 from doorpass.policy.base import Policy
 from doorpass.policy.ema import EMA
 from doorpass.policy.normalize import stats_from_json
+from doorpass.progress import ProgressMeter
 from doorpass.services.trainer import checkpoints, tracking
 from doorpass.services.trainer.config import TrainConfig, resolve_policy_config
 from doorpass.services.trainer.data import EpisodeSet, batches, dataset_tags, select_episodes, training_windows
@@ -134,9 +134,10 @@ def run_training(job: TrainJob, rank: int = 0, world_size: int = 1, device: torc
     clip = config.optimizer.max_grad_norm if config.optimizer.max_grad_norm is not None else math.inf
     trainable = [p for p in policy.parameters() if p.requires_grad]
 
-    remaining = range(trainee.start_step, config.steps)
+    # rank 0 alone reports; in a Ray Train job its stderr is a worker log, so it writes plain lines
+    meter = ProgressMeter("train", config.steps, "steps", trainee.start_step) if rank == 0 else None
     try:
-        for step in progress(remaining, len(remaining), "train") if rank == 0 else remaining:
+        for step in range(trainee.start_step, config.steps):
             started = time.perf_counter()
             batch = _to_device(next(stream), device)
             waited = time.perf_counter() - started
@@ -166,7 +167,8 @@ def run_training(job: TrainJob, rank: int = 0, world_size: int = 1, device: torc
                 stream = _batch_stream(job, config, policy, episode_keys, done, rank, world_size)
                 if logger is not None:
                     logger.set_tags(dataset_tags(grown))
-                    print(f"store grew: {len(episode_keys)} episodes from step {done} on", file=sys.stderr)
+                if meter is not None:
+                    meter.message(f"store grew: {len(episode_keys)} episodes from step {done} on")
             if logger is None:
                 continue
             metrics = {
@@ -183,7 +185,11 @@ def run_training(job: TrainJob, rank: int = 0, world_size: int = 1, device: torc
                 logger.log_checkpoint(folder, artifact, done)
                 _drop_older(folder)
                 result.checkpoint, result.checkpoint_dir = artifact, str(folder)
+            if meter is not None:
+                meter.advance(note=f"loss {result.final_loss:.4g}")
     finally:
+        if meter is not None:
+            meter.close()
         if logger is not None:
             logger.flush()
     return result
@@ -250,17 +256,23 @@ def _prepare(job: TrainJob, config: TrainConfig, rank: int, device: torch.device
     scheduler = build_scheduler(optimizer, o.warmup_steps, config.steps, o.final_lr_fraction)
     ema = EMA(policy, config.ema.power, config.ema.max_decay) if config.ema.enabled else None
     if resume is None:
-        torch.manual_seed(config.seed * 1009 + rank)  # each rank draws its own noise and crops
+        torch.manual_seed(rank_seed(config.seed, rank))
         return _Trainee(policy, optimizer, scheduler, ema, 0)
     state = load_state(resume / checkpoints.TRAINING_STATE_DIR, job.identity, optimizer)
     if rank > 0:  # the saved RNG states are rank 0's (only it writes checkpoints): draw apart again
-        torch.manual_seed((config.seed * 1009 + rank) * 1_000_003 + state.step)
+        torch.manual_seed(rank_seed(config.seed, rank) * 1_000_003 + state.step)
     scheduler.load_state_dict(state.scheduler)
     if ema is not None and ema_weights is not None:
         ema.model.load_state_dict(ema_weights)
         ema.step = ema_step
     shutil.rmtree(resume, ignore_errors=True)
     return _Trainee(policy, optimizer, scheduler, ema, state.step)
+
+
+def rank_seed(seed: int, rank: int) -> int:
+    """Seed of the random draws (diffusion noise, crops) of rank ``rank`` of a run seeded ``seed``,
+    set once its weights are built: each rank draws its own."""
+    return seed * 1009 + rank
 
 
 def _refuse_non_finite(loss: float, grad_norm: float, step: int, last_checkpoint: str | None) -> None:

@@ -13,6 +13,7 @@ from typing import Any
 
 from doorpass.commandline import ArgumentError
 from doorpass.config import config_to_dict
+from doorpass.data.location import store_location
 from doorpass.errors import DoorpassError
 from doorpass.policy.normalize import stats_to_json
 from doorpass.services.trainer import tracking
@@ -35,7 +36,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     config = load_train_config(args.config, [*_flag_overrides(args), *args.overrides])
     policy_config = resolve_policy_config(config)
     tracking_uri = resolve_tracking_uri(args.tracking_uri)
-    store = str(Path(args.store).resolve())
+    store = store_location(args.store)  # an absolute path, or the s3:// URL as given
     init_from = args.init_from
     if init_from is not None and Path(init_from).expanduser().exists():
         init_from = str(Path(init_from).expanduser().resolve())  # every Ray worker has its own cwd
@@ -104,7 +105,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         logger.finish("FAILED", f"{type(error).__name__}: {error}")
         raise
     logger.finish("FINISHED")
-    summary = _summary(result, run_id, resumed, episodes, time.perf_counter() - started)
+    summary = _summary(result, run_info.info, resumed, episodes, time.perf_counter() - started)
     if args.lora_rank is not None and result.checkpoint:
         summary["merged_checkpoint_uri"] = f"runs:/{run_id}/{result.checkpoint}/merged"
     return summary
@@ -131,9 +132,12 @@ def _train(job: TrainJob, args: argparse.Namespace) -> Progress:
     return run_training(job)
 
 
-def _summary(result: Progress, run_id: str, resumed: bool, episodes: EpisodeSet, seconds: float) -> dict[str, Any]:
+def _summary(result: Progress, run_info: Any, resumed: bool, episodes: EpisodeSet, seconds: float) -> dict[str, Any]:
+    """``run_info``: the run's :class:`mlflow.entities.RunInfo`."""
+    run_id = run_info.run_id
     summary: dict[str, Any] = {
         "run_id": run_id,
+        "experiment_id": run_info.experiment_id,
         "store": str(episodes.store),
         "episodes": len(episodes.keys),
         "fingerprint": episodes.fingerprint,

@@ -1,4 +1,5 @@
-"""Episodes and the episode store: the in-memory record of a rollout and its zarr v3 home on disk.
+"""Episodes and the episode store: the in-memory record of a rollout and its zarr v3 home, in a
+directory or on S3-compatible object storage (``s3://bucket/prefix``).
 
 ``Episode``/``EpisodeMeta`` are what the expert produces; :class:`EpisodeStore` keeps them (writers
 add whole episodes, readers list and slice them while the store grows). ``docs/store.md`` gives

@@ -6,19 +6,19 @@ a store holds are written by :func:`doorpass.data.episode_io.pack_episode` in on
 layout (``docs/store.md``): a regular grid of shards along time only, ``sharding_indexed`` with
 inner codecs ``bytes`` + ``zstd`` and a ``bytes`` (little endian) + ``crc32c`` index at the end of
 each shard file. For an array whose ``zarr.json`` says exactly that, :class:`FrameShards` reads a
-window with one index lookup (cached: a committed episode never changes) and one ``pread`` per
-chunk. Any other array is read through zarr.
+window with one index lookup (cached: a committed episode never changes) and one byte-range read per
+chunk (``pread`` in a directory, a ranged GET on object storage). Any other array is read through zarr.
 """
 
 from __future__ import annotations
 
 import json
-import os
-from pathlib import Path
 
 import google_crc32c
 import numcodecs
 import numpy as np
+
+from doorpass.data.files import StoreFiles
 
 _EMPTY = 2**64 - 1
 """Offset and length of a chunk absent from its shard (it then holds the fill value)."""
@@ -29,11 +29,15 @@ _INDEX_CODECS = [{"name": "bytes", "configuration": {"endian": "little"}}, {"nam
 class FrameShards:
     """Frames ``(T, H, W, 3)`` uint8 of one image array, read from its shard files.
 
-    ``shape`` is the array's (T, H, W, 3); ``shard_steps`` and ``chunk_steps`` the frames per shard
-    file and per chunk; ``fill`` the value of frames of a chunk absent from its shard.
+    ``directory`` is the array's path in ``files`` (``episodes/<key>/images/head``); ``shape`` the
+    array's (T, H, W, 3); ``shard_steps`` and ``chunk_steps`` the frames per shard file and per chunk;
+    ``fill`` the value of frames of a chunk absent from its shard.
     """
 
-    def __init__(self, directory: Path, shape: tuple[int, ...], shard_steps: int, chunk_steps: int, fill: int):
+    def __init__(
+        self, files: StoreFiles, directory: str, shape: tuple[int, ...], shard_steps: int, chunk_steps: int, fill: int
+    ):
+        self.files = files
         self.directory = directory
         self.shape = shape
         self.shard_steps = shard_steps
@@ -42,9 +46,9 @@ class FrameShards:
         self._indexes: dict[int, np.ndarray] = {}
 
     @classmethod
-    def of(cls, directory: Path) -> "FrameShards | None":
-        """A reader for the image array at ``directory``, or ``None`` if it has another layout."""
-        meta = json.loads((directory / "zarr.json").read_text())
+    def of(cls, files: StoreFiles, directory: str) -> "FrameShards | None":
+        """A reader for the image array at ``directory`` of ``files``, or ``None`` if it has another layout."""
+        meta = json.loads(files.read(f"{directory}/zarr.json") or b"{}")
         try:
             shape = tuple(meta["shape"])
             shard = meta["chunk_grid"]["configuration"]["chunk_shape"]
@@ -67,7 +71,7 @@ class FrameShards:
             return None
         if not layout_is_ours:
             return None
-        return cls(directory, shape, int(shard[0]), int(inner["chunk_shape"][0]), int(meta["fill_value"]))
+        return cls(files, directory, shape, int(shard[0]), int(inner["chunk_shape"][0]), int(meta["fill_value"]))
 
     def read(self, start: int, stop: int) -> np.ndarray:
         """Frames ``start:stop`` (0 <= start <= stop <= T), shape (stop - start, H, W, 3)."""
@@ -87,11 +91,7 @@ class FrameShards:
         frame = self.shape[1:]
         if offset == _EMPTY:
             return np.full((self.chunk_steps, *frame), self.fill, dtype=np.uint8)
-        fd = os.open(self._shard_path(shard), os.O_RDONLY)
-        try:
-            data = os.pread(fd, int(length), int(offset))
-        finally:
-            os.close(fd)
+        data = self.files.read_range(self._shard_path(shard), int(offset), int(length))
         return np.frombuffer(_ZSTD.decode(data), dtype=np.uint8).reshape(self.chunk_steps, *frame)
 
     def _index(self, shard: int) -> np.ndarray:
@@ -100,15 +100,11 @@ class FrameShards:
         if index is None:
             count = self.shard_steps // self.chunk_steps
             size = 16 * count + 4
-            fd = os.open(self._shard_path(shard), os.O_RDONLY)
-            try:
-                raw = os.pread(fd, size, os.fstat(fd).st_size - size)
-            finally:
-                os.close(fd)
+            raw = self.files.read_tail(self._shard_path(shard), size)
             if np.uint32(google_crc32c.value(raw[:-4])).tobytes() != raw[-4:]:
                 raise ValueError(f"shard index of {self._shard_path(shard)} fails its checksum")
             index = self._indexes[shard] = np.frombuffer(raw[:-4], dtype="<u8").reshape(count, 2)
         return index
 
-    def _shard_path(self, shard: int) -> Path:
-        return self.directory / "c" / str(shard) / "0" / "0" / "0"
+    def _shard_path(self, shard: int) -> str:
+        return f"{self.directory}/c/{shard}/0/0/0"

@@ -13,8 +13,9 @@ from typing import Any
 from doorpass.errors import DoorpassError
 from doorpass.layout import ACTION_NAMES, CAMERAS, PRIVILEGED_NAMES, STATE_NAMES
 
-SCHEMA_VERSION = 1
-"""Version of the on-disk layout, recorded at the store's root under ``ROOT_ATTR``."""
+SCHEMA_VERSION = 2
+"""Version of the on-disk layout, recorded at the store's root under ``ROOT_ATTR``; ``docs/store.md``
+lists what each version changed (2: one definition of each episode statistic)."""
 
 ROOT_ATTR = "doorpass_store"
 """Root attribute holding the schema version and the per-step shapes."""

@@ -1,36 +1,38 @@
-"""The episode store: a zarr v3 directory that many writers fill and trainers read while it grows.
+"""The episode store: a zarr v3 hierarchy, in a directory or on object storage, that many writers
+fill and trainers read while it grows.
 
 Layout (``docs/store.md``): the root group's ``doorpass_store`` attribute holds the schema version
 and per-step shapes; ``episodes/<key>`` are successful expert episodes (training data),
-``failed/<key>`` failed ones, ``staging/`` episodes being written. A writer builds an episode as its
-own group under ``staging/`` and renames the directory into ``episodes/`` or ``failed/`` when it is
-whole: the rename is atomic, so a reader sees an episode whole or not at all, and a rename onto an
-existing key fails, so an episode (named by collection seed and index) is never stored twice.
-Episodes arrive packed (:mod:`doorpass.data.episode_io`: compressed where they were made), so
-committing one is a few file writes. Readers list the episode directories on every call (no
-consolidated metadata), so episodes added later appear.
+``failed/<key>`` failed ones, ``staging/`` episodes being written. Each episode (named by collection
+seed and index) is committed whole or not at all and never twice: by an atomic rename in a
+directory (:mod:`doorpass.data.local_files`), by a claim and a completion record written last on
+object storage (:mod:`doorpass.data.object_files`). Episodes arrive packed
+(:mod:`doorpass.data.episode_io`: compressed where they were made), so committing one is a few file
+writes. Readers list the episodes on every call (no consolidated metadata), so episodes added later
+appear.
 """
 
 from __future__ import annotations
 
-import errno
 import hashlib
+import json
 import os
-import shutil
-import socket
 import time
-import uuid
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import zarr
-from zarr.storage import LocalStore
+from zarr.core.buffer import Buffer
+from zarr.storage import MemoryStore
 
 from doorpass.data.episode import Episode, EpisodeMeta
-from doorpass.data.episode_io import PackedEpisode, directory_bytes, pack_episode, read_episode_group, write_files
+from doorpass.data.episode_io import PackedEpisode, pack_episode, read_episode_group
+from doorpass.data.files import StoreFiles, open_files
 from doorpass.data.frames import FrameShards
+from doorpass.data.local_files import StoreFullError
 from doorpass.data.schema import (
     EPISODES,
     FAILED,
@@ -38,7 +40,6 @@ from doorpass.data.schema import (
     IMAGES,
     ROOT_ATTR,
     SCHEMA_VERSION,
-    STAGING,
     StoreError,
     StoreMismatchError,
     StoreShapes,
@@ -47,11 +48,12 @@ from doorpass.data.schema import (
 
 Kind = Literal["success", "failed"]
 _GROUP_OF_KIND: dict[str, str] = {"success": EPISODES, "failed": FAILED}
-_NO_SPACE = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
+__all__ = ["EpisodeStore", "Kind", "StoreFullError", "WriteResult"]
 
-class StoreFullError(StoreError):
-    """The disk (or a quota) ran out while writing; the episode being written was discarded."""
+READS_AT_ONCE = 16
+"""Concurrent reads of :meth:`EpisodeStore.read_many`: a cpu-small batch (32 windows x 3 cameras)
+from object storage waits for about 6 round trips instead of 96."""
 
 
 @dataclass(frozen=True)
@@ -70,35 +72,44 @@ class WriteResult:
     pack_seconds: float
     """Encoding (compressing) the episode, wherever it was packed."""
     commit_seconds: float
-    """Writing its files into the store and renaming them into place."""
+    """Writing its files into the store and publishing them (rename, or completion record)."""
 
 
 class EpisodeStore:
     """An open store. Create or open with :meth:`open_for_writing`, read with :meth:`open`.
 
-    Listing methods look at the disk on every call; an episode once listed never changes, so
-    the arrays of listed episodes are cached.
+    ``path`` is a directory or ``s3://bucket/prefix`` (:mod:`doorpass.data.location`). Listing
+    methods look at the store on every call; an episode once listed never changes, so the arrays
+    of listed episodes are cached.
     """
 
-    def __init__(self, path: Path, shapes: StoreShapes, created_with: dict[str, Any]) -> None:
-        self.path = path
+    def __init__(self, files: StoreFiles, shapes: StoreShapes, created_with: dict[str, Any]) -> None:
+        self.files = files
+        self.path = files.location
+        """The store's directory or ``s3://`` URL, as it was given."""
         self.shapes = shapes
         self.created_with = created_with
         """``preset`` and ``created`` (UNIX seconds) recorded when the store was made."""
-        self._store = LocalStore(path, read_only=True)
+        self._store = files.zarr_store()
         self._arrays: dict[tuple[str, str], zarr.Array] = {}
         self._groups: dict[str, zarr.Group] = {}
         self._frames: dict[tuple[str, str], FrameShards | None] = {}
+
+    def __reduce__(self) -> tuple[Any, tuple[str]]:
+        # A DataLoader worker started by forkserver receives the store by name and opens it itself:
+        # open connections and caches do not travel between processes.
+        return (EpisodeStore.open, (self.path,))
 
     # -- opening --------------------------------------------------------------------------------
 
     @classmethod
     def open(cls, path: str | os.PathLike[str]) -> "EpisodeStore":
         """Open an existing store to read; refuses a missing store or another schema version."""
-        path = Path(path)
-        if not (path / "zarr.json").is_file():
-            raise StoreError(f"no episode store at {path}")
-        return cls._from_root(path)
+        files = open_files(path)
+        root = files.read("zarr.json")
+        if root is None:
+            raise StoreError(f"no episode store at {files.location}")
+        return cls._from_root(files, root)
 
     @classmethod
     def open_for_writing(cls, path: str | os.PathLike[str], shapes: StoreShapes, preset: str) -> "EpisodeStore":
@@ -107,30 +118,40 @@ class EpisodeStore:
         Refuses, changing nothing, a store of another schema version or other ``shapes``, and a
         path that exists but is not a store. Safe when many processes create the same store at once.
         """
-        path = Path(path)
-        if not (path / "zarr.json").is_file():
-            _create(path, shapes, preset)
-        store = cls._from_root(path)
+        files = open_files(path)
+        root = files.read("zarr.json")
+        if root is None:
+            files.create(_root_files(shapes, preset))
+            root = files.read("zarr.json") or b""
+        store = cls._from_root(files, root)
         store._check_shapes(shapes, preset)
-        store._remove_abandoned_staging()
+        files.remove_abandoned()
         return store
 
     @classmethod
-    def check_writable(cls, path: str | os.PathLike[str], shapes: StoreShapes, preset: str) -> None:
-        """Raise what :meth:`open_for_writing` would raise, without creating or changing anything."""
-        path = Path(path)
-        if (path / "zarr.json").is_file():
-            cls._from_root(path)._check_shapes(shapes, preset)
-            return
-        _check_creatable(path)
+    def check_writable(cls, path: str | os.PathLike[str], shapes: StoreShapes, preset: str) -> "EpisodeStore | None":
+        """Raise what :meth:`open_for_writing` would raise, without creating or changing anything;
+        the store open for reading if there is one, ``None`` if it would be created."""
+        files = open_files(path)
+        root = files.read("zarr.json")
+        if root is None:
+            files.check_creatable()
+            return None
+        store = cls._from_root(files, root)
+        store._check_shapes(shapes, preset)
+        return store
 
     @classmethod
-    def _from_root(cls, path: Path) -> "EpisodeStore":
+    def _from_root(cls, files: StoreFiles, root: bytes) -> "EpisodeStore":
+        """The store whose root group metadata (its ``zarr.json``) is ``root``."""
+        path = files.location
         try:
-            root = zarr.open_group(LocalStore(path, read_only=True), mode="r", zarr_format=3, use_consolidated=False)
-        except Exception as error:  # zarr raises several types for a foreign or damaged root
+            meta = json.loads(root)
+            if meta.get("zarr_format") != 3 or meta.get("node_type") != "group":
+                raise ValueError("its root is not a zarr v3 group")
+        except (ValueError, AttributeError) as error:  # not JSON, or JSON but not a dict
             raise StoreError(f"{path} is not a doorpass episode store ({error})") from None
-        info = root.attrs.get(ROOT_ATTR)
+        info = meta.get("attributes", {}).get(ROOT_ATTR)
         if not isinstance(info, dict) or "schema_version" not in info:
             raise StoreError(f"{path} is a zarr group but not a doorpass episode store")
         if info["schema_version"] != SCHEMA_VERSION:
@@ -138,20 +159,18 @@ class EpisodeStore:
                 f"store {path} has schema version {info['schema_version']}; "
                 f"this doorpass reads and writes version {SCHEMA_VERSION}"
             )
-        return cls(path, StoreShapes.from_json(info["shapes"]), dict(info.get("created_with", {})))
+        return cls(files, StoreShapes.from_json(info["shapes"]), dict(info.get("created_with", {})))
 
     # -- listing and reading --------------------------------------------------------------------
 
     def keys(self, kind: Kind = "success") -> list[str]:
         """Keys of the committed episodes of ``kind``, in (collection seed, index) order; fresh each call."""
-        folder = self.path / _GROUP_OF_KIND[kind]
-        with os.scandir(folder) as entries:
-            return sort_keys([entry.name for entry in entries if entry.is_dir() and not entry.name.startswith(".")])
+        return sort_keys(self.files.committed(_GROUP_OF_KIND[kind]))
 
     def kind_of(self, key: str) -> Kind | None:
         """``"success"``, ``"failed"``, or ``None`` if ``key`` is not committed."""
         for kind, group in _GROUP_OF_KIND.items():
-            if (self.path / group / key).is_dir():
+            if self.files.is_committed(group, key):
                 return kind  # type: ignore[return-value]
         return None
 
@@ -198,11 +217,19 @@ class EpisodeStore:
         stop = max(start, stop)
         if name.startswith(f"{IMAGES}/"):
             if (key, name) not in self._frames:
-                self._frames[(key, name)] = FrameShards.of(self.path / self._group_path(key) / name)
+                self._frames[(key, name)] = FrameShards.of(self.files, f"{self._group_path(key)}/{name}")
             frames = self._frames[(key, name)]
             if frames is not None:
                 return frames.read(start, stop)
         return np.asarray(array[start:stop])
+
+    def read_many(self, reads: Sequence[tuple[str, str, int, int]]) -> list[np.ndarray]:
+        """:meth:`read` of every ``(key, name, start, stop)``, up to :data:`READS_AT_ONCE` at a time:
+        a read from object storage mostly waits for its round trip."""
+        if len(reads) <= 1:
+            return [self.read(*read) for read in reads]
+        with ThreadPoolExecutor(min(READS_AT_ONCE, len(reads))) as pool:  # per call: safe across fork
+            return list(pool.map(lambda read: self.read(*read), reads))
 
     def read_episode(self, key: str) -> Episode:
         """A whole committed episode."""
@@ -223,8 +250,8 @@ class EpisodeStore:
         return f"{_GROUP_OF_KIND[kind]}/{key}"
 
     def stored_bytes(self) -> int:
-        """Bytes of the whole store on disk."""
-        return directory_bytes(self.path)
+        """Bytes of the whole store (every file or object)."""
+        return self.files.stored_bytes()
 
     # -- writing --------------------------------------------------------------------------------
 
@@ -235,9 +262,10 @@ class EpisodeStore:
     def commit(self, packed: PackedEpisode) -> WriteResult:
         """Add a packed episode whole, or not at all, under its key (collection seed, index).
 
-        An episode whose key is already committed is not written again (``committed=False``).
-        Raises :class:`StoreMismatchError` for an episode of other shapes and
-        :class:`StoreFullError` when the disk fills; either way the store is as it was.
+        An episode whose key is already committed (or, on object storage, being committed by a live
+        writer) is not written again (``committed=False``). Raises :class:`StoreMismatchError` for
+        an episode of other shapes, :class:`StoreFullError` when the disk fills and
+        :class:`StoreError` when the object store refuses; either way readers see the store as it was.
         """
         started = time.perf_counter()
         offered = StoreShapes(image=packed.image_shape, cameras=packed.cameras)  # type: ignore[arg-type]
@@ -245,22 +273,7 @@ class EpisodeStore:
         key = packed.key
         committed = False
         if self.kind_of(key) is None:
-            staging = self.path / STAGING / _staging_name(key)
-            target = self.path / (EPISODES if packed.success else FAILED) / key
-            try:
-                write_files(staging, packed.files)
-                committed = _rename_if_absent(staging, target)
-            except OSError as error:
-                shutil.rmtree(staging, ignore_errors=True)
-                if error.errno in _NO_SPACE:
-                    message = f"no space left writing episode {key} to {self.path}: {error.strerror}"
-                    raise StoreFullError(message) from None
-                raise StoreError(f"cannot write episode {key} to {self.path}: {error}") from None
-            except BaseException:
-                shutil.rmtree(staging, ignore_errors=True)
-                raise
-            if not committed:
-                shutil.rmtree(staging, ignore_errors=True)
+            committed = self.files.commit(EPISODES if packed.success else FAILED, key, packed.files)
         return WriteResult(
             key=key,
             committed=committed,
@@ -280,88 +293,17 @@ class EpisodeStore:
                 f"use another store for preset '{preset}'"
             )
 
-    def _remove_abandoned_staging(self) -> None:
-        """Remove staged episodes of writers on this machine that died before committing."""
-        host = socket.gethostname()
-        with os.scandir(self.path / STAGING) as entries:
-            for entry in entries:
-                owner = _staging_owner(entry.name)
-                if entry.is_dir() and owner is not None and owner[0] == host and not _process_alive(owner[1]):
-                    shutil.rmtree(entry.path, ignore_errors=True)
 
-
-def _check_creatable(path: Path) -> None:
-    """Raise :class:`StoreError` unless a store can be made at ``path`` (missing or an empty folder)."""
-    if path.exists() and not path.is_dir():
-        raise StoreError(f"cannot create store at {path}: it exists and is not a directory")
-    if path.is_dir() and any(path.iterdir()) and not (path / "zarr.json").is_file():
-        raise StoreError(f"{path} exists, is not empty and is not a doorpass episode store")
-    existing = path
-    while not existing.exists():
-        existing = existing.parent
-    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
-        raise StoreError(f"cannot create store at {path}: {existing} is not a writable directory")
-
-
-def _create(path: Path, shapes: StoreShapes, preset: str) -> None:
-    """Create an empty store at ``path`` atomically: built beside it, then renamed into place."""
-    if (path / "zarr.json").is_file():
-        return  # another writer created it a moment ago
-    _check_creatable(path)
-    building = path.parent / f".{path.name}.creating.{uuid.uuid4().hex[:8]}"
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        root = zarr.open_group(LocalStore(building), mode="w-", zarr_format=3)
-        root.attrs[ROOT_ATTR] = {
-            "schema_version": SCHEMA_VERSION,
-            "shapes": shapes.to_json(),
-            "created_with": {"preset": preset, "created": time.time()},
-            "layout": "see docs/store.md of doorpass",
-        }
-        for name in GROUPS:
-            root.create_group(name)
-        if not _rename_if_absent(building, path):
-            shutil.rmtree(building, ignore_errors=True)  # another process created it first
-    except OSError as error:
-        shutil.rmtree(building, ignore_errors=True)
-        reason = error.strerror or str(error)
-        raise StoreError(f"cannot create store at {path}: {reason}") from None
-
-
-def _rename_if_absent(source: Path, target: Path) -> bool:
-    """Rename directory ``source`` to ``target`` atomically; False if ``target`` already has content."""
-    try:
-        os.rename(source, target)
-    except OSError as error:
-        if error.errno in (errno.ENOTEMPTY, errno.EEXIST):
-            return False
-        raise
-    return True
-
-
-def _staging_name(key: str) -> str:
-    """``<key>.<host>.<pid>.<random>``: the staging directory of this process for episode ``key``."""
-    return f"{key}.{socket.gethostname()}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
-
-
-def _staging_owner(name: str) -> tuple[str, int] | None:
-    """(host, pid) of the writer of staging directory ``name``, or ``None`` if it is not one of ours.
-
-    Split from both ends: keys and the random part have no dots, a host name may have several.
-    """
-    key, _, rest = name.partition(".")
-    parts = rest.rsplit(".", 2)
-    if not key or len(parts) != 3 or not parts[0] or not parts[1].isdigit():
-        return None
-    return parts[0], int(parts[1])
-
-
-def _process_alive(pid: int) -> bool:
-    """Whether process ``pid`` exists on this machine (one of another user counts)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass
-    return True
+def _root_files(shapes: StoreShapes, preset: str) -> dict[str, bytes]:
+    """The files of an empty store (root group with its attribute, and the empty groups), in memory."""
+    buffers: dict[str, Buffer] = {}
+    root = zarr.open_group(MemoryStore(buffers), mode="w-", zarr_format=3)
+    root.attrs[ROOT_ATTR] = {
+        "schema_version": SCHEMA_VERSION,
+        "shapes": shapes.to_json(),
+        "created_with": {"preset": preset, "created": time.time()},
+        "layout": "see docs/store.md of doorpass",
+    }
+    for name in GROUPS:
+        root.create_group(name)
+    return {path: buffer.to_bytes() for path, buffer in buffers.items()}

@@ -14,8 +14,11 @@ import numpy as np
 from doorpass.data.episode import Episode, EpisodeMeta
 from doorpass.layout import ACTION_NAMES, CAMERAS, PRIVILEGED_NAMES, STATE_NAMES
 from doorpass.seeding import scene_seed
+from doorpass.sim.stats import StageProgress, WorldStats
 
 STAGE_NAMES: tuple[str, ...] = ("approach", "grasp", "pull", "pass")
+CONTROL_DT = 0.1
+"""Seconds per step: the paper's 10 Hz control rate."""
 
 
 def synthetic_episode(
@@ -53,18 +56,29 @@ def synthetic_episode(
         failure=None if success else "pull: handle slipped",
         stage_timeline=[(STAGE_NAMES[int(stage[t])], t) for t in first_steps],
         scene={"door_rgb": door_colour.tolist(), "synthetic": True},
-        stats={"largest_door_angle": float(rng.uniform(1.2, 1.7))},
+        stats=_stats(steps, success, max_door_angle=float(rng.uniform(1.2, 1.7))),
     )
     return Episode(
         images=images,
         state=_smooth(rng, phase, len(STATE_NAMES)),
         action=_smooth(rng, phase, len(ACTION_NAMES)),
         privileged=_smooth(rng, phase, len(PRIVILEGED_NAMES)),
-        timestamp=np.arange(steps, dtype=np.float64) * 0.1,
+        timestamp=np.arange(steps, dtype=np.float64) * CONTROL_DT,
         stage=stage,
         stage_names=STAGE_NAMES,
         meta=meta,
     )
+
+
+def _stats(steps: int, success: bool, max_door_angle: float) -> dict[str, Any]:
+    """Statistics under the names a recorded episode uses (:mod:`doorpass.sim.stats`), one step per ``CONTROL_DT``."""
+    progress = StageProgress(handle_turned=True, unlatched=True, passed=success)
+    return {
+        "steps": steps,
+        "seconds": steps * CONTROL_DT,
+        "progress": progress.to_json(),
+        **WorldStats(steps=steps, max_door_angle=max_door_angle).to_json(),
+    }
 
 
 def _smooth(rng: np.random.Generator, phase: np.ndarray, size: int) -> np.ndarray:

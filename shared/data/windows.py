@@ -98,27 +98,34 @@ class WindowDataset(Dataset):
         return len(self.index)
 
     def __getitem__(self, i: int) -> dict[str, object]:
-        episode, start = (int(v) for v in self.index[i])
-        steps, is_pad = self.layout.steps(start, self._lengths[episode])
-        obs_steps = steps[: self.layout.n_obs_steps]
-        vectors = self._vectors[episode]
-        sample: dict[str, object] = {
-            "state": torch.from_numpy(vectors["state"][obs_steps]),
-            "action": torch.from_numpy(vectors["action"][steps]),
-            "action_is_pad": torch.from_numpy(is_pad),
-        }
-        if self.config.use_privileged:
-            sample["privileged"] = torch.from_numpy(vectors["privileged"][obs_steps])
-        if self.config.cameras:
-            first, last = int(obs_steps[0]), int(obs_steps[-1])
-            key = self.keys[episode]
-            sample["images"] = {
-                camera: torch.from_numpy(
-                    self.store.read(key, f"images/{camera}", first, last + 1)[obs_steps - first]
-                ).permute(0, 3, 1, 2)
-                for camera in self.config.cameras
+        return self.__getitems__([i])[0]
+
+    def __getitems__(self, indices: Sequence[int]) -> list[dict[str, object]]:
+        """The samples of windows ``indices``. A DataLoader fetches a whole batch this way, so the
+        frames of all its windows are read at once (:meth:`EpisodeStore.read_many`): on object
+        storage a batch then waits for a few round trips, not one per frame chunk."""
+        samples, reads, places = [], [], []
+        for i in indices:
+            episode, start = (int(v) for v in self.index[i])
+            steps, is_pad = self.layout.steps(start, self._lengths[episode])
+            obs_steps = steps[: self.layout.n_obs_steps]
+            vectors = self._vectors[episode]
+            sample: dict[str, object] = {
+                "state": torch.from_numpy(vectors["state"][obs_steps]),
+                "action": torch.from_numpy(vectors["action"][steps]),
+                "action_is_pad": torch.from_numpy(is_pad),
             }
-        return sample
+            if self.config.use_privileged:
+                sample["privileged"] = torch.from_numpy(vectors["privileged"][obs_steps])
+            first, last = int(obs_steps[0]), int(obs_steps[-1])
+            for camera in self.config.cameras:
+                reads.append((self.keys[episode], f"images/{camera}", first, last + 1))
+                places.append((sample, camera, obs_steps - first))
+            samples.append(sample)
+        for (sample, camera, offsets), frames in zip(places, self.store.read_many(reads)):
+            images = sample.setdefault("images", {})
+            images[camera] = torch.from_numpy(frames[offsets]).permute(0, 3, 1, 2)  # type: ignore[index]
+        return samples
 
     def stats(self) -> dict[str, FeatureStats]:
         """Statistics of state, action (and privileged) over every step of the chosen episodes.

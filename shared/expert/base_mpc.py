@@ -171,10 +171,12 @@ class BaseMPC:
         self._progress = 0
 
     def reset(self, last_command: tuple[float, float] = (0.0, 0.0)) -> None:
-        """Forget the path; ``last_command`` is what the base is doing now (for the rate limits)."""
+        """Forget the path and the solver's warm start (a new episode plans as a new MPC would);
+        ``last_command`` is what the base is doing now (for the rate limits)."""
         self._path = None
         self._progress = 0
         self._u_prev = np.asarray(last_command, dtype=float)
+        self._build()
 
     def step(self, pose: np.ndarray) -> BaseCommand:
         """Command for the base at ``pose`` (x, y, yaw); brakes to rest when no path is set."""

@@ -52,6 +52,14 @@ class SchedulerConfig:
     """Lift target speed limit, m/s."""
     gripper_rate: float = 2.5
     """Gripper command change per second (0 = open, 1 = closed)."""
+    ramp_time: float = 0.25
+    """Time the lift target and a gripper target's rotation take to reach full rate from rest, s."""
+    arrived_distance: float = 0.005
+    """A gripper target has arrived when it is this near its keyframe, m ..."""
+    arrived_angle: float = 0.03
+    """... turned this near its orientation, rad ..."""
+    arrived_speed: float = 0.02
+    """... and slower than this, m/s."""
 
 
 @dataclass
@@ -100,6 +108,8 @@ class StageConfig:
     """Base x while grasping and turning the handle, m."""
     grasp_base_y: float = 0.0
     """Base y while grasping, m (the doorway centre is y = 0)."""
+    grasp_base_yaw: float = 0.0
+    """Base heading while grasping, rad (0 faces the door)."""
     unfold_clearance: float = 0.2
     """The right arm unfolds with the base this much farther back than the grasp pose, m (the
     unfolding sweeps the hand wide; it must not catch the leaf's edge)."""
@@ -137,7 +147,8 @@ class StageConfig:
     pregrasp_standoff: float = 0.10
     """Keypoint distance in front of the lever before the final approach, m."""
     handle_press: float = -0.7
-    """Lever angle the hand presses the handle to, rad (the latch frees beyond -0.5)."""
+    """Lever angle the hand presses the handle to, rad (beyond the door's ``unlatch_angle``,
+    :class:`doorpass.sim.config.DoorConfig`, where the latch frees)."""
     pinch_depth: float = 0.03
     """The right hand pinches the leaf this far in from its free edge, m (TCP position)."""
     edge_clearance: float = 0.08
@@ -183,6 +194,92 @@ class StageConfig:
     """Longest time one stage may take before the expert gives up on it, s."""
     max_recoveries: int = 3
     """Recoveries (back to an earlier stage) allowed per episode before it is reported failed."""
+
+    # -- how the base drives (every stage's paths; ``max_*`` limits are ``BaseMPCConfig``'s)
+    turn_share: float = 0.6
+    """Turns on the spot before and after a drive use this share of the MPC's turn-rate limit."""
+    drive_accel_share: float = 0.5
+    """Drives to a goal speed up and brake with this share of the MPC's acceleration limit."""
+    min_drive: float = 0.02
+    """A goal nearer than this is only turned at, not driven to, m."""
+    base_position_tol: float = 0.03
+    """The base has arrived when its path is done and it is this near the path's goal, m ..."""
+    base_yaw_tol: float = 0.05
+    """... off the goal's heading by less than this, rad ..."""
+    base_stopped_speed: float = 0.03
+    """... and slower than this, m/s."""
+    pull_end_tol: float = 0.05
+    """Position tolerance of the base's arrival at the end of the pull, m (the door tugs on it)."""
+    clear_position_tol: float = 0.08
+    """Position tolerance of the base's stop past the wall, m."""
+
+    # -- how the hands move
+    joint_move_tol: float = 0.03
+    """A joint-space move is done when every joint is this near its posture, rad."""
+    waypoint_joint_tol: float = 0.05
+    """... or this near, for a posture only passed through (the fold before the left arm unfolds
+    toward the lever) or an arm found already there (unfolded after a recovery), rad."""
+    contact_speed_share: float = 0.4
+    """Share of the scheduler's speed limits for the last moves onto the lever, the edge and the
+    leaf's back face."""
+    turn_speed_share: float = 0.3
+    """Share of the scheduler's speed limits while turning the handle down."""
+    holding_speed_share: float = 0.6
+    """Share of the scheduler's speed limits for the hand that pulls and holds the lever."""
+    swing_speed_share: float = 0.5
+    """Share of the scheduler's speed limits for the hand that swings the door by its edge."""
+    lever_reached_tol: float = 0.012
+    """A hand is on its lever keypoint when its TCP is this near it (target arrived), m."""
+    edge_reached_tol: float = 0.025
+    """... on the leaf's edge, m (the open pads leave 2 cm either side of the leaf)."""
+    brace_reached_tol: float = 0.03
+    """... beyond the free edge, ready to brace, m."""
+    lever_backout: float = 0.12
+    """Leaving the lever, a hand backs out this far along its approach axis, m."""
+    release_backoff: float = 0.06
+    """Having let go of the leaf's edge, the right hand backs off this far along its approach, m."""
+    recover_backoff: float = 0.10
+    """Recovering, both hands back off this far along their approach axes, m."""
+    brace_edge_margin: float = 0.06
+    """The sliding brace stays at least this far in from the leaf's free edge, m."""
+
+    # -- when a stage has succeeded or failed
+    missed_grip: float = 0.97
+    """Fingers closed beyond this (0 open, 1 closed) once ``grip_settle`` is over hold nothing."""
+    reach_time: float = 4.0
+    """A hand whose target has arrived but that is still not on the lever this long after the
+    reach began cannot reach the handle, s."""
+    turn_time: float = 4.0
+    """A handle that has not freed the latch this long after its turn began did not turn, s."""
+    pull_progress: float = 0.01
+    """The pulled door counts as opening further when it passes its best angle by this much, rad."""
+    pull_match_lead: float = 0.5
+    """The pulling hand's keyframe runs at most this share of ``pull_lead`` ahead of the door angle
+    that matches how far the base has backed."""
+    pull_end_margin: float = 0.04
+    """The pull is done within this of ``pull_angle``, rad."""
+    wide_end_margin: float = 0.05
+    """The swing is done within this of ``wide_angle``, rad."""
+    swing_reach_error: float = 0.03
+    """IK error of the swinging hand beyond which the right arm has run out of reach, m."""
+    brace_press_error: float = 0.03
+    """The brace presses the leaf once the left hand's IK error is below this, m."""
+    recover_release_time: float = 1.0
+    """Recovering, the hands back off for this long after letting go before they fold, s."""
+
+    # -- the base while the door is swung and driven through
+    swing_yaw_tol: float = 0.03
+    """The base turns after the swinging door when its heading is this far off, rad."""
+    swing_turn_share: float = 0.3
+    """... at this share of the MPC's turn-rate limit."""
+    pull_path_accel: float = 0.2
+    """Acceleration of the base backing away during the pull, m/s^2."""
+    drive_accel: float = 0.3
+    """Acceleration of the drive through, m/s^2."""
+    pull_table_points: int = 16
+    """Door angles at which the handle's travel toward the robot is tabulated for the pull."""
+    pull_path_points: int = 30
+    """Points of the reversing arc the base follows during the pull."""
 
 
 @dataclass

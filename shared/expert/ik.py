@@ -120,9 +120,15 @@ class DualArmIK:
         self._limited_high = np.array([model.jnt_range[j, 1] for j in limited])
 
     def reset(self, qpos: np.ndarray) -> None:
-        """Start from the measured configuration ``qpos`` (nq,)."""
+        """Start from the measured configuration ``qpos`` (nq,): the next solve integrates from it,
+        and :meth:`tcp_pose` gives the measured TCP poses until then."""
         self._q = np.array(qpos, dtype=float)
         self._q[self._limited_qpos] = np.clip(self._q[self._limited_qpos], self._limited_low, self._limited_high)
+        self.configuration.update(qpos)
+
+    def arm_angles(self, qpos: np.ndarray) -> dict[str, np.ndarray]:
+        """Arm name -> (6,) joint angles (rad) in the configuration ``qpos`` (nq,), copied."""
+        return {arm: np.array(qpos[self._arm_qpos[arm]], dtype=float) for arm in ARMS}
 
     def tcp_pose(self, arm: str) -> tuple[np.ndarray, np.ndarray]:
         """World (position (3,), rotation (3, 3)) of ``arm``'s TCP in the IK's current solution."""

@@ -1,46 +1,46 @@
 """One expert episode in the simulated world, recorded as a :class:`doorpass.data.episode.Episode`.
 
-``run_episode`` is what the collector's Ray workers call: a plain function of its arguments that
-builds its own world (and renderer) in the calling process. ``EpisodeRunner`` keeps one world and
-expert for many episodes (``doorpass expert``), since compiling the model each time is wasted work.
+``run_episode`` is what the collector's Ray workers call: a plain function of its arguments. Each
+worker process keeps one :class:`EpisodeRunner` per simulation config and reuses it for every
+episode it runs, so the MuJoCo model is compiled and the renderer made once per worker and config,
+not once per episode (the renderer's first frame costs about 0.4 s, the compile 15 ms). The expert
+is made afresh for every episode (about 20 ms), so an episode is the same whichever worker runs it
+and whatever ran there before. ``EpisodeRunner`` is also what ``doorpass expert`` uses directly.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
+
+# First: the world's modules choose MuJoCo's GL backend before anything imports MuJoCo.
+from doorpass.sim.world import DoorWorld  # isort: skip
 
 from doorpass.data.episode import Episode, EpisodeMeta
 from doorpass.expert.action_noise import ActionNoise, ActionNoiseConfig
 from doorpass.expert.config import ExpertConfig
 from doorpass.expert.stages import STAGES, DoorExpert
-from doorpass.layout import ARMS, CAMERAS
+from doorpass.layout import CAMERAS
 from doorpass.seeding import scene_seed
-from doorpass.sim import names
 from doorpass.sim.config import SimConfig
+from doorpass.sim.outcome import Ending, episode_ending
 from doorpass.sim.scene import draw_scene
-from doorpass.sim.world import DoorWorld, SimulationUnstable
+from doorpass.sim.stability import SimulationUnstable
 
 if TYPE_CHECKING:
     from doorpass.sim.video import EpisodeVideo
 
-JOINT_LIMIT_MARGIN = 0.02
-"""An arm joint within this of its range end (rad) counts as a joint-limit event for that step."""
-
 
 class EpisodeRunner:
-    """A world and its expert, reused episode after episode."""
+    """A world reused episode after episode (one compiled model, one renderer), and a fresh expert
+    for each episode, so an episode depends on its config and seed alone, not on the episodes the
+    runner ran before it."""
 
     def __init__(self, sim_config: SimConfig, expert_config: ExpertConfig | None = None) -> None:
         self.sim_config = sim_config
+        self.expert_config = expert_config or ExpertConfig()
         self.world = DoorWorld(sim_config)
-        self.expert = DoorExpert(self.world, expert_config or ExpertConfig())
-        m = self.world.model
-        self._arm_qpos = np.array([m.joint(j).qposadr[0] for a in ARMS for j in names.arm_joints(a)])
-        self._arm_range = np.array([m.jnt_range[m.joint(j).id] for a in ARMS for j in names.arm_joints(a)])
-        self._unintended = _unintended_contact_table(m)
 
     def run(
         self,
@@ -59,21 +59,20 @@ class EpisodeRunner:
         the expert's action plus this noise and the episode records the expert's action
         (:mod:`doorpass.expert.action_noise`).
         """
-        world, expert = self.world, self.expert
+        world = self.world
         seed = scene_seed(collection_seed, index)
         scene = draw_scene(self.sim_config, seed, scenario)
         world.reset(scene)
+        expert = DoorExpert(world, self.expert_config)
         expert.reset()
         noise = None
         if action_noise is not None and action_noise.scale > 0:
             noise = ActionNoise(action_noise, seed, world.control_dt)
         low, high = world.action_limits()
-        limit_steps = int(round(self.sim_config.episode.time_limit / world.control_dt))
         images: dict[str, list[np.ndarray]] = {c: [] for c in CAMERAS}
         states, actions, privileged, times, stages = [], [], [], [], []
-        joint_limit_events = collision_events = 0
-        failure: str | None = None
-        for _ in range(limit_steps):
+        ending: Ending | None = None
+        for step in range(1, world.limit_steps + 1):
             states.append(world.state())
             privileged.append(world.privileged())
             times.append(world.time)
@@ -89,20 +88,15 @@ class EpisodeRunner:
             try:
                 world.step()
             except SimulationUnstable as error:
-                failure = f"{expert.stage}: {error}"
+                ending = Ending.unstable(error)
                 break
-            joint_limit_events += int(self._at_joint_limit())
-            collision_events += int(self._in_unintended_contact())
-            if world.stats.breaking_contact is not None:  # the episode cannot succeed any more
-                failure = f"{expert.stage}: breaking collision {world.stats.breaking_contact}"
+            ending = episode_ending(world, step)
+            if ending is not None and not ending.success:  # the episode cannot succeed any more
                 break
-            if expert.failure is not None or expert.done:
+            if expert.failure is not None or expert.done:  # a success runs on until the expert is clear
                 break
-        if failure is None:
-            failure = expert.failure
-        success = failure is None and world.progress.passed and world.stats.breaking_contact is None
-        if failure is None and not success:
-            failure = f"{expert.stage}: time limit of {self.sim_config.episode.time_limit:g} s"
+        failure = _failure(ending, expert, self.sim_config.episode.time_limit)
+        success = failure is None
         steps = len(states)
         height, width = (self.sim_config.images.height, self.sim_config.images.width) if render else (0, 0)
         meta = EpisodeMeta(
@@ -118,12 +112,9 @@ class EpisodeRunner:
             stats={
                 "steps": steps,
                 "seconds": steps * world.control_dt,
-                "joint_limit_events": joint_limit_events,
-                "collision_events": collision_events,
                 "recoveries": expert.recoveries,
                 "recovery_causes": list(expert.recovery_causes),
                 "ik_failures": expert.ik_failures,
-                "max_door_angle": world.progress.max_door_angle,
                 "progress": world.progress.to_json(),
                 "action_noise_scale": 0.0 if noise is None else noise.episode_scale,
                 **world.stats.to_json(),
@@ -145,37 +136,36 @@ class EpisodeRunner:
     def close(self) -> None:
         self.world.close()
 
-    def _at_joint_limit(self) -> bool:
-        q = self.world.data.qpos[self._arm_qpos]
-        low, high = self._arm_range[:, 0], self._arm_range[:, 1]
-        return bool(np.any((q < low + JOINT_LIMIT_MARGIN) | (q > high - JOINT_LIMIT_MARGIN)))
 
-    def _in_unintended_contact(self) -> bool:
-        d = self.world.data
-        if d.ncon == 0:
-            return False
-        geoms = d.contact.geom[: d.ncon]
-        return bool(np.any(self._unintended[geoms[:, 0], geoms[:, 1]]))
+def _failure(ending: Ending | None, expert: DoorExpert, time_limit: float) -> str | None:
+    """``"<stage>: <cause>"`` of a failed episode, ``None`` for a success.
 
-
-def _unintended_contact_table(model: mujoco.MjModel) -> np.ndarray:
-    """(ngeom, ngeom) bool: contacts the expert should never make.
-
-    Robot links and body against the wall, frame, leaf or handle, and arm against arm. Hands
-    (palm and fingers) touching the handle or the leaf are the task, and the chassis on the floor
-    is driving.
+    The world's collision or instability comes first, then the expert's own failure; an episode
+    that stopped (time limit, or the expert done) without passing failed on the time limit.
     """
-    body_name = lambda g: mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[g]) or ""  # noqa: E731
-    robot_root = model.body(names.BASE_BODY).id
-    robot = np.array([model.body_rootid[model.geom_bodyid[g]] == robot_root for g in range(model.ngeom)])
-    hand_bodies = {b for a in ARMS for b in (names.gripper_body(a), *names.finger_bodies(a))}
-    hand = np.array([body_name(g) in hand_bodies for g in range(model.ngeom)])
-    world_parts = {names.WALL_BODY, names.DOOR_BODY, names.HANDLE_BODY}
-    obstacle = np.array([body_name(g) in world_parts for g in range(model.ngeom)])
-    arm_of = np.array([next((a for a in ARMS if body_name(g).startswith(f"{a}_")), "") for g in range(model.ngeom)])
-    table = robot[:, None] & ~hand[:, None] & obstacle[None, :]
-    table |= (arm_of[:, None] != "") & (arm_of[None, :] != "") & (arm_of[:, None] != arm_of[None, :])
-    return table | table.T
+    if ending is not None and not ending.success and not ending.truncated:  # collision, unstable
+        return f"{expert.stage}: {ending.cause}"
+    if expert.failure is not None:
+        return expert.failure
+    if ending is not None and ending.success:
+        return None
+    return f"{expert.stage}: time limit of {time_limit:g} s"
+
+
+_worker_runner: EpisodeRunner | None = None
+"""This process's runner, kept for the next episode under the same config."""
+
+
+def worker_runner(sim_config: SimConfig) -> EpisodeRunner:
+    """This process's :class:`EpisodeRunner` for ``sim_config``, built on first use and when the
+    config changes (the previous one is closed): one compiled model and renderer per worker."""
+    global _worker_runner
+    if _worker_runner is None or _worker_runner.sim_config != sim_config:
+        if _worker_runner is not None:
+            _worker_runner.close()
+            _worker_runner = None
+        _worker_runner = EpisodeRunner(sim_config)
+    return _worker_runner
 
 
 def run_episode(
@@ -190,9 +180,7 @@ def run_episode(
     """Episode ``index`` of collection ``collection_seed`` under ``sim_config`` (preset
     ``preset_name``, kept in the metadata) and ``scenario``; the scene seed is
     :func:`doorpass.seeding.scene_seed` of the two; ``action_noise`` as in :meth:`EpisodeRunner.run`.
-    Never raises for an episode that goes wrong: its ``meta.failure`` says where and why."""
-    runner = EpisodeRunner(sim_config)
-    try:
-        return runner.run(preset_name, scenario, collection_seed, index, render=render, action_noise=action_noise)
-    finally:
-        runner.close()
+    Runs on this process's :func:`worker_runner`. Never raises for an episode that goes wrong: its
+    ``meta.failure`` says where and why."""
+    runner = worker_runner(sim_config)
+    return runner.run(preset_name, scenario, collection_seed, index, render=render, action_noise=action_noise)

@@ -130,11 +130,12 @@ class TaskSpaceScheduler:
     def set_gripper(self, arm: str, closure: float) -> None:
         self.grippers[arm].goal = float(np.clip(closure, 0.0, 1.0))
 
-    def arrived(self, arm: str, position_tol: float = 0.005, angle_tol: float = 0.03) -> bool:
-        """True when ``arm``'s target has reached its keyframe (and stopped)."""
+    def arrived(self, arm: str) -> bool:
+        """True when ``arm``'s target has reached its keyframe (and stopped): ``arrived_*``."""
+        c = self.config
         track = self.arms[arm]
         d, a = track.distance()
-        return d <= position_tol and a <= angle_tol and float(np.linalg.norm(track.velocity)) < 0.02
+        return d <= c.arrived_distance and a <= c.arrived_angle and float(np.linalg.norm(track.velocity)) < c.arrived_speed
 
     def grippers_arrived(self) -> bool:
         return all(abs(t.goal - t.value) < 1e-6 for t in self.grippers.values())
@@ -144,7 +145,7 @@ class TaskSpaceScheduler:
         c, dt = self.config, self.dt
         for track in self.arms.values():
             self._step_pose(track)
-        self._step_scalar(self.lift, c.max_lift_speed, 4.0 * c.max_lift_speed)
+        self._step_scalar(self.lift, c.max_lift_speed, c.max_lift_speed / c.ramp_time)
         for track in self.grippers.values():
             step = c.gripper_rate * dt
             track.value += float(np.clip(track.goal - track.value, -step, step))
@@ -176,7 +177,7 @@ class TaskSpaceScheduler:
         rotvec = rotation_log(track.rotation.T @ track.goal_rotation)
         angle = float(np.linalg.norm(rotvec))
         w_max = c.max_turn_rate * track.speed_scale
-        w_acc = 4.0 * c.max_turn_rate
+        w_acc = c.max_turn_rate / c.ramp_time
         track.turn_rate = min(w_max, track.turn_rate + w_acc * dt, np.sqrt(2.0 * w_acc * angle))
         turn = min(track.turn_rate * dt, angle)
         if angle > 1e-9:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from doorpass.commandline import progress
+from doorpass.progress import progress
 from doorpass.layout import CAMERAS
 from doorpass.robot_sim.link import RobotLink
 from doorpass.robot_sim.robot import SimRobot, SimRobotError
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             robot = SimRobot(link, env, args.wait_s)
             mode = "realtime" if args.realtime else "stepped"
             results = []
-            for index in progress(range(args.episodes), args.episodes, f"robot sim ({mode})"):
+            for index in progress(range(args.episodes), args.episodes, f"robot sim ({mode})", unit="episodes"):
                 results.append(robot.run_episode(args.seed, index, args.realtime))
                 outcome = results[-1]
                 print(

@@ -1,9 +1,9 @@
 """The one way from the environment's observations to a policy's inputs, and back to actions.
 
 The environment (``doorpass/DoorPass-v0``, or a robot speaking its layout) hands out one
-(H, W, 3) uint8 frame per camera, the (20,) state and, through ``info["privileged"]``, the (10,)
+(H, W, 3) uint8 frame per camera, the (20,) state and, through ``info["privileged"]``, the (16,)
 privileged state. A :class:`doorpass.runtime.ChunkPredictor` takes one observation ``{"images":
-{camera: (3, H, W) uint8}, "state": (20,), "privileged": (10,)}`` per control step, keeps the last
+{camera: (3, H, W) uint8}, "state": (20,), "privileged": (16,)}`` per control step, keeps the last
 T_o of them (the first repeated at an episode's start, exactly as training windows are
 edge-padded) and predicts chunks; :class:`PolicyAdapter` converts both ways, executes T_a actions
 of each chunk and clamps them to the robot's limits.
@@ -35,7 +35,7 @@ def policy_observation(
     """One policy observation (no batch or time axis) from one environment observation; a copy, so
     the environment may reuse its buffers while a predictor keeps the observation.
 
-    ``observation``: ``{camera: (H, W, 3) uint8, "state": (20,) float32}``; ``privileged``: (10,)
+    ``observation``: ``{camera: (H, W, 3) uint8, "state": (20,) float32}``; ``privileged``: (16,)
     float32 (``info["privileged"]``), needed only when ``config.use_privileged``.
     """
     result: dict[str, object] = {"state": torch.tensor(np.asarray(observation["state"], dtype=np.float32))}

@@ -31,6 +31,7 @@ from onnxruntime.quantization import CalibrationDataReader
 from torch import Tensor, nn
 
 import doorpass
+from doorpass.data.location import is_object_url, store_location
 from doorpass.policy.checkpoint import read_policy_info
 from doorpass.policy.diffusion import DiffusionPolicy
 from doorpass.policy.encoders import CameraEncoder, FramePreprocess
@@ -69,7 +70,8 @@ class Calibration:
     measure the artifact's chunks against the PyTorch model's with the same noise.
     """
 
-    store: Path
+    store: str | Path
+    """A store's directory or ``s3://`` URL."""
     windows: int = 64
     check_windows: int = 16
     seed: int = 0
@@ -264,10 +266,9 @@ def _read_windows(policy: DiffusionPolicy, calibration: Calibration) -> tuple[li
     from doorpass.data.store import EpisodeStore
     from doorpass.data.windows import WindowDataset
 
-    path = Path(calibration.store)
-    if not path.exists():
-        raise ExportError(f"calibration store {path} does not exist")
-    dataset = WindowDataset(EpisodeStore.open(path), policy.config)
+    if not is_object_url(calibration.store) and not Path(calibration.store).exists():
+        raise ExportError(f"calibration store {calibration.store} does not exist")
+    dataset = WindowDataset(EpisodeStore.open(calibration.store), policy.config)
     total = calibration.windows + calibration.check_windows
     picks = np.unique(np.linspace(0, len(dataset) - 1, total).round().astype(int))
     # the check windows lie between calibration windows, spread over the whole store
@@ -321,7 +322,7 @@ def _quantize(
         feeds.append({"cond": cond.numpy(), "noise": noise.numpy()})
     _quantize_graph(folder / DENOISER_FILE, _Feeds(feeds))
     return {
-        "store": str(Path(calibration.store).resolve()),
+        "store": store_location(calibration.store),
         "windows": len(windows),
         "method": "percentile 99.999",
         "format": "QDQ",

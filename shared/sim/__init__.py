@@ -2,26 +2,35 @@
 
 ``DoorWorld`` is the simulator (``reset(scene)``, ``apply_action``, ``step``, ``state``,
 ``privileged``, ``render``); ``draw_scene`` draws a randomized :class:`Scene` from a seed;
-``doorpass.sim.env.DoorPassEnv`` is the Gymnasium environment around both and
-``doorpass.sim.video.EpisodeVideo`` writes videos.
-Model names are in :mod:`doorpass.sim.names`. Rendering defaults to EGL (headless): set
-``MUJOCO_GL`` before importing this package to choose otherwise.
+``doorpass.sim.env.DoorPassEnv`` is the Gymnasium environment around both (importing
+``doorpass.sim.env`` registers ``doorpass/DoorPass-v0``) and ``doorpass.sim.video.EpisodeVideo``
+writes videos. Model names are in :mod:`doorpass.sim.names`.
+
+Importing this package loads nothing heavy: MuJoCo (and its GL backend, offscreen EGL unless
+``MUJOCO_GL`` says otherwise, :mod:`doorpass.sim.rendering`) comes with the first use of the world.
 """
 
-import os
+from __future__ import annotations
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import importlib
+from typing import Any
 
-from doorpass.sim.config import SCENARIOS, SimConfig, load_sim_config  # noqa: E402
-from doorpass.sim.scene import Scene, draw_scene  # noqa: E402
-from doorpass.sim.world import DoorWorld, SimulationUnstable  # noqa: E402
+_EXPORTS = {
+    "SCENARIOS": "doorpass.sim.config",
+    "SimConfig": "doorpass.sim.config",
+    "load_sim_config": "doorpass.sim.config",
+    "Scene": "doorpass.sim.scene",
+    "draw_scene": "doorpass.sim.scene",
+    "DoorWorld": "doorpass.sim.world",
+    "SimulationUnstable": "doorpass.sim.stability",
+}
 
-__all__ = [
-    "SCENARIOS",
-    "DoorWorld",
-    "Scene",
-    "SimConfig",
-    "SimulationUnstable",
-    "draw_scene",
-    "load_sim_config",
-]
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    # Resolved on first access, so `import doorpass.sim.config` does not import MuJoCo.
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'doorpass.sim' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)

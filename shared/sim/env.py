@@ -1,10 +1,13 @@
 """Gymnasium environment ``doorpass/DoorPass-v0``: open the pull door and drive through.
 
+Importing this module registers the id: ``import doorpass.sim.env`` then
+``gymnasium.make("doorpass/DoorPass-v0", ...)``.
+
 Observation: a dict with one (H, W, 3) uint8 image per rendered camera (``head``, ``left_wrist``,
 ``right_wrist`` unless ``cameras`` names fewer) and ``state`` (20,) float32 in ``STATE_NAMES`` order. Action: (17,) in
 ``ACTION_NAMES`` order, clamped to ``action_space``. Reward: 1 on the step the base has passed
 through the doorway, else 0. The episode terminates on success, on a breaking collision or on an
-unstable simulation, and is truncated at the time limit.
+unstable simulation, and is truncated at the time limit (:func:`doorpass.sim.outcome.episode_ending`).
 """
 
 from __future__ import annotations
@@ -16,8 +19,15 @@ import numpy as np
 
 from doorpass.layout import CAMERAS, STATE_NAMES
 from doorpass.sim.config import SCENARIOS, SimConfig, load_sim_config
+from doorpass.sim.outcome import Ending, episode_ending
 from doorpass.sim.scene import Scene, draw_scene
-from doorpass.sim.world import DoorWorld, SimulationUnstable
+from doorpass.sim.stability import SimulationUnstable
+from doorpass.sim.world import DoorWorld
+
+ENV_ID = "doorpass/DoorPass-v0"
+
+if ENV_ID not in gym.registry:  # registered where the environment is defined, once per process
+    gym.register(id=ENV_ID, entry_point="doorpass.sim.env:DoorPassEnv")
 
 
 class DoorPassEnv(gym.Env):
@@ -67,7 +77,6 @@ class DoorPassEnv(gym.Env):
         self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         self.scene: Scene | None = None
         self._steps = 0
-        self._max_steps = int(round(self.config.episode.time_limit * self.config.control.control_hz))
         self._last_obs: dict[str, np.ndarray] | None = None
         self._done = True
 
@@ -80,7 +89,7 @@ class DoorPassEnv(gym.Env):
         self._steps = 0
         self._done = False
         self._last_obs = self._observe()
-        info = self._info(success=False, failure=None)
+        info = self._info(None)
         info["scene"] = self.scene.to_json()
         return self._last_obs, info
 
@@ -92,24 +101,18 @@ class DoorPassEnv(gym.Env):
             self.world.step()
         except SimulationUnstable as error:
             self._done = True
-            info = self._info(success=False, failure="unstable")
+            info = self._info(Ending.unstable(error))
             info["unstable"] = str(error)
             last_good = {key: value.copy() for key, value in self._last_obs.items()}
             return last_good, 0.0, True, False, info
         self._steps += 1
-        progress = self.world.progress
-        success = progress.passed and self.world.stats.breaking_contact is None
-        failure = None
-        terminated = truncated = False
-        if self.world.stats.breaking_contact is not None:
-            failure, terminated = "collision", True
-        elif success:
-            terminated = True
-        elif self._steps >= self._max_steps:
-            failure, truncated = "timeout", True
-        self._done = terminated or truncated
+        ending = episode_ending(self.world, self._steps)
+        self._done = ending is not None
+        terminated = ending is not None and not ending.truncated
+        truncated = ending is not None and ending.truncated
+        success = ending is not None and ending.success
         self._last_obs = self._observe()
-        return self._last_obs, float(success), terminated, truncated, self._info(success, failure)
+        return self._last_obs, float(success), terminated, truncated, self._info(ending)
 
     def render(self):
         """Third-person frame (video size) when ``render_mode="rgb_array"``."""
@@ -125,12 +128,13 @@ class DoorPassEnv(gym.Env):
         obs["state"] = self.world.state()
         return obs
 
-    def _info(self, success: bool, failure: str | None) -> dict[str, Any]:
+    def _info(self, ending: Ending | None) -> dict[str, Any]:
+        """``ending`` is ``None`` while the episode goes on."""
         return {
             "privileged": self.world.privileged(),
             **self.world.progress.to_json(),
-            "success": bool(success),
-            "failure": failure,
+            "success": ending is not None and ending.success,
+            "failure": None if ending is None else ending.failure,
             "time": self.world.time,
             "stats": self.world.stats.to_json(),
         }

@@ -17,7 +17,11 @@ BASE_SITE = "base_centre"
 BASE_ACTUATORS: tuple[str, ...] = ("base_forward", "base_lateral", "base_turn")
 """Velocity servos along the base's forward axis, its lateral axis (always commanded 0) and yaw."""
 BASE_GEOM = "base_chassis"
+COLUMN_GEOM = "column"
+"""The fixed torso column on the chassis."""
 TORSO_BODY = "torso"
+TORSO_GEOMS: tuple[str, ...] = ("torso_back", "torso_chest", "neck", "head", "head_camera_mount")
+"""Geoms of the lifting torso: back, chest (the arm mounts), neck, head and the head camera's mount."""
 LIFT_JOINT = "lift"
 """Prismatic torso joint, metres above its lowest position."""
 LIFT_ACTUATOR = "lift"
@@ -47,9 +51,22 @@ def arm_base_body(arm: str) -> str:
     return f"{arm}_arm_base"
 
 
+def arm_base_column_geom(arm: str) -> str:
+    """The column geom of an arm's mount (the mount's own geom is named like its body)."""
+    return f"{arm_base_body(arm)}_column"
+
+
 def gripper_body(arm: str) -> str:
     _check_arm(arm)
     return f"{arm}_gripper"
+
+
+def flange_geom(arm: str) -> str:
+    return f"{gripper_body(arm)}_flange"
+
+
+def palm_geom(arm: str) -> str:
+    return f"{gripper_body(arm)}_palm"
 
 
 def finger_joints(arm: str) -> tuple[str, str]:
@@ -72,6 +89,11 @@ def finger_coupling(arm: str) -> str:
 
 def finger_bodies(arm: str) -> tuple[str, str]:
     return finger_joints(arm)
+
+
+def pad_geoms(arm: str) -> tuple[str, str]:
+    """The finger pads of a gripper, one per finger body."""
+    return tuple(f"{finger}_pad" for finger in finger_bodies(arm))  # type: ignore[return-value]
 
 
 def tcp_site(arm: str) -> str:
@@ -105,11 +127,24 @@ HANDLE_JOINT = "door_handle"
 HANDLE_GRIP_SITE = "handle_grip"
 """Grip point on the lever; a TCP frame aligned with this frame holds the lever between the pads."""
 HANDLE_GEOM = "door_handle_lever"
+HANDLE_HUB_GEOM = "door_handle_hub"
+ROSE_GEOM = "door_rose"
+"""The round plate around the lever's spindle on the leaf."""
+SPINDLE_GEOM = "door_spindle"
+HANDLE_GEOMS: tuple[str, ...] = (HANDLE_GEOM, HANDLE_HUB_GEOM, ROSE_GEOM, SPINDLE_GEOM)
+"""Every geom drawn in the handle's colour: the lever, its hub, the rose and the spindle."""
+KICKPLATE_GEOM = "door_kickplate"
+"""Visual trim at the leaf's foot; it collides with nothing."""
 LATCH_EQUALITY = "door_latch"
 """Joint equality holding the hinge at 0 while the latch is engaged (``data.eq_active``)."""
 DOORWAY_SITE = "doorway"
 """Site at the centre of the doorway opening, box-shaped: its size is the opening's half extents."""
 WALL_BODY = "wall"
+WALL_GEOMS: tuple[str, ...] = ("wall_left", "wall_right", "wall_top")
+"""The wall beside the doorway (hinge side, handle side) and above it."""
+FRAME_GEOMS: tuple[str, ...] = ("frame_left", "frame_right", "frame_head")
+"""The doorway's jambs (hinge side, handle side) and head, inside the wall's thickness."""
+FLOOR_GEOM = "floor"
 
 LIGHTS: tuple[str, ...] = ("light0", "light1", "light2")
 """Directional scene lights; randomization switches some off and sets direction and colour."""

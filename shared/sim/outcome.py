@@ -1,13 +1,59 @@
-"""How an episode of the world ended and how far it got: the fields every closed-loop runner reports.
+"""How an episode of the world ends, and the fields every closed-loop runner reports about it.
 
-The evaluator's rollouts (``doorpass eval``) and the simulated robot (``doorpass robot sim``) both
-report these, read from the environment's last ``info``, so their episodes compare field by field.
+:func:`episode_ending` is the one definition of an episode's endings (success, collision, timeout;
+:meth:`Ending.unstable` for a diverged simulation): the Gymnasium environment and the expert's
+recorded rollouts both ask it after every control step. :class:`EpisodeEnd` is what the evaluator's
+rollouts (``doorpass eval``) and the simulated robot (``doorpass robot sim``) report, read from the
+environment's last ``info``, so their episodes compare field by field.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from doorpass.sim.world import DoorWorld
+
+
+@dataclass(frozen=True)
+class Ending:
+    """How an episode ended: ``failure`` is ``None`` for a success, else ``collision``, ``unstable``
+    or ``timeout`` (``info["failure"]`` of the environment)."""
+
+    failure: str | None
+    cause: str
+    """One phrase for people: ``passed through the doorway``, ``breaking collision <robot geom>/<world
+    geom>``, ``time limit of 60 s`` or the instability's message."""
+
+    @property
+    def success(self) -> bool:
+        return self.failure is None
+
+    @property
+    def truncated(self) -> bool:
+        """Cut off by the time limit rather than ended by what happened (Gymnasium's distinction)."""
+        return self.failure == "timeout"
+
+    @staticmethod
+    def unstable(error: Exception) -> "Ending":
+        return Ending("unstable", str(error))
+
+
+def episode_ending(world: DoorWorld, steps: int) -> Ending | None:
+    """The ending after ``steps`` control steps of ``world``'s episode, or ``None`` while it goes on.
+
+    A breaking collision ends it (even after passing); else the base through the doorway is a
+    success; else reaching ``world.limit_steps`` (``episode.time_limit``) is a timeout.
+    """
+    contact = world.stats.breaking_contact
+    if contact is not None:
+        return Ending("collision", f"breaking collision {contact}")
+    if world.progress.passed:
+        return Ending(None, "passed through the doorway")
+    if steps >= world.limit_steps:
+        return Ending("timeout", f"time limit of {world.config.episode.time_limit:g} s")
+    return None
 
 
 @dataclass
@@ -41,7 +87,7 @@ class EpisodeEnd:
             "failure": info["failure"],
             "handle_turned": bool(info["handle_turned"]),
             "unlatched": bool(info["unlatched"]),
-            "max_door_angle": float(info["max_door_angle"]),
+            "max_door_angle": float(info["stats"]["max_door_angle"]),
             "passed": bool(info["passed"]),
             "seconds": float(info["time"]),
             "breaking_contact": info["stats"].get("breaking_contact"),

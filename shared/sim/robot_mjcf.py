@@ -111,7 +111,7 @@ def _arm_xml(arm: str) -> str:
         f'<body name="{names.arm_base_body(arm)}" pos="{numbers((ARM_MOUNT_X, side * ARM_MOUNT_Y, ARM_MOUNT_Z))}" '
         f'euler="0 {HALF_PI:.6f} {yaw:.6f}">'
         f'<geom name="{names.arm_base_body(arm)}" class="arm" type="cylinder" size="0.05 0.03" pos="0 0 0.03"/>'
-        f'<geom name="{names.arm_base_body(arm)}_column" class="arm" type="capsule" fromto="0 0 0.06 0 0 0.19" size="0.045"/>'
+        f'<geom name="{names.arm_base_column_geom(arm)}" class="arm" type="capsule" fromto="0 0 0.06 0 0 0.19" size="0.045"/>'
     )
     xml = [mount]
     for i, (spec, joint, body, radius) in enumerate(zip(RM65_JOINTS, joints, bodies, ARM_LINK_RADII)):
@@ -136,23 +136,24 @@ def _arm_xml(arm: str) -> str:
 def _gripper_xml(arm: str) -> str:
     """Palm on the flange (z = approach), two fingers sliding along the palm's y."""
     finger_a, finger_b = names.finger_joints(arm)
-    pad = '<geom name="{}_pad" class="finger" type="box" size="0.012 0.005 0.028" pos="0 0 0.075"/>'
+    pad_a, pad_b = names.pad_geoms(arm)
+    pad = '<geom name="{}" class="finger" type="box" size="0.012 0.005 0.028" pos="0 0 0.075"/>'
     return (
         f'<body name="{names.gripper_body(arm)}" gravcomp="1">'
         f'<inertial pos="0 0 0.03" mass="0.5" diaginertia="0.0006 0.0006 0.0004"/>'
-        f'<geom name="{names.gripper_body(arm)}_flange" class="arm" type="cylinder" size="0.035 0.012" pos="0 0 0.012"/>'
-        f'<geom name="{names.gripper_body(arm)}_palm" class="arm" type="box" size="0.02 0.055 0.012" pos="0 0 0.035"/>'
+        f'<geom name="{names.flange_geom(arm)}" class="arm" type="cylinder" size="0.035 0.012" pos="0 0 0.012"/>'
+        f'<geom name="{names.palm_geom(arm)}" class="arm" type="box" size="0.02 0.055 0.012" pos="0 0 0.035"/>'
         f'<site name="{names.tcp_site(arm)}" pos="0 0 {TCP_OFFSET}" size="0.008" rgba="1 0 0 0.5" group="4"/>'
         f'<camera name="{names.wrist_camera(arm)}" pos="0.055 0 0.03" xyaxes="0 -1 0 -0.966 0 -0.259" fovy="80"/>'
         f'<body name="{finger_a}" pos="0 0.006 0" gravcomp="1">'
         f'<inertial pos="0 0 0.075" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>'
         f'<joint name="{finger_a}" type="slide" axis="0 1 0" range="0 {FINGER_TRAVEL}" damping="10" armature="0.05"/>'
-        + pad.format(finger_a)
+        + pad.format(pad_a)
         + "</body>"
         f'<body name="{finger_b}" pos="0 -0.006 0" gravcomp="1">'
         f'<inertial pos="0 0 0.075" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>'
         f'<joint name="{finger_b}" type="slide" axis="0 -1 0" range="0 {FINGER_TRAVEL}" damping="10" armature="0.05"/>'
-        + pad.format(finger_b)
+        + pad.format(pad_b)
         + "</body>"
         "</body>"
     )
@@ -162,6 +163,7 @@ def robot_body_xml() -> str:
     """The robot's worldbody subtree (base at the world origin; the world places it per episode)."""
     bx, by, bz = CHASSIS_HALF
     tilt = HEAD_CAMERA_TILT
+    back, chest, neck, head, mount = names.TORSO_GEOMS
     head_axes = numbers((0, -1, 0, math.sin(tilt), 0, math.cos(tilt)))
     wheels = "".join(
         f'<geom class="visual" type="cylinder" size="0.08 0.03" pos="{x} {y} 0.08" euler="{HALF_PI} 0 0" rgba="0.1 0.1 0.1 1"/>'
@@ -176,15 +178,15 @@ def robot_body_xml() -> str:
         f'<site name="{names.BASE_SITE}" pos="0 0 0" size="0.02" group="4"/>'
         f'<geom name="{names.BASE_GEOM}" class="body" type="box" size="{numbers(CHASSIS_HALF)}" pos="0 0 {CHASSIS_LIFT_OFF + bz}"/>'
         + wheels
-        + f'<geom name="column" class="body" type="box" size="0.09 0.14 {(COLUMN_TOP - 0.35) / 2:.4f}" pos="-0.12 0 {(COLUMN_TOP + 0.35) / 2:.4f}"/>'
+        + f'<geom name="{names.COLUMN_GEOM}" class="body" type="box" size="0.09 0.14 {(COLUMN_TOP - 0.35) / 2:.4f}" pos="-0.12 0 {(COLUMN_TOP + 0.35) / 2:.4f}"/>'
         f'<body name="{names.TORSO_BODY}" pos="0 0 {COLUMN_TOP}" gravcomp="1">'  # self-locking lift screw
         f'<inertial pos="-0.05 0 0.1" mass="15" diaginertia="0.5 0.5 0.3"/>'
         f'<joint name="{names.LIFT_JOINT}" type="slide" axis="0 0 1" range="{numbers(LIFT_RANGE)}" damping="800" armature="5"/>'
-        '<geom name="torso_back" class="body" type="box" size="0.08 0.13 0.06" pos="-0.08 0 0.0"/>'
-        f'<geom name="torso_chest" class="body" type="box" size="0.05 0.2 0.05" pos="{ARM_MOUNT_X - 0.08:.3f} 0 0"/>'
-        '<geom name="neck" class="body" type="capsule" fromto="-0.08 0 0.06 -0.08 0 0.3" size="0.03"/>'
-        '<geom name="head" class="body" type="box" size="0.04 0.09 0.04" pos="-0.06 0 0.34"/>'
-        '<geom name="head_camera_mount" class="body" type="capsule" fromto="-0.06 0 0.38 -0.03 0 0.42" size="0.02"/>'
+        f'<geom name="{back}" class="body" type="box" size="0.08 0.13 0.06" pos="-0.08 0 0.0"/>'
+        f'<geom name="{chest}" class="body" type="box" size="0.05 0.2 0.05" pos="{ARM_MOUNT_X - 0.08:.3f} 0 0"/>'
+        f'<geom name="{neck}" class="body" type="capsule" fromto="-0.08 0 0.06 -0.08 0 0.3" size="0.03"/>'
+        f'<geom name="{head}" class="body" type="box" size="0.04 0.09 0.04" pos="-0.06 0 0.34"/>'
+        f'<geom name="{mount}" class="body" type="capsule" fromto="-0.06 0 0.38 -0.03 0 0.42" size="0.02"/>'
         f'<camera name="{names.HEAD_CAMERA}" pos="0.0 0 0.42" xyaxes="{head_axes}" fovy="65"/>'
         + _arm_xml("left")
         + _arm_xml("right")

@@ -66,7 +66,7 @@ def scene_xml(config: SimConfig) -> str:
     {door_defaults_xml()}
   </default>
   <worldbody>
-    <geom name="floor" type="plane" size="6 6 2" material="floor" rgba="{numbers((*NOMINAL_COLORS["floor"], 1.0))}" contype="1" conaffinity="1"/>
+    <geom name="{names.FLOOR_GEOM}" type="plane" size="6 6 2" material="floor" rgba="{numbers((*NOMINAL_COLORS["floor"], 1.0))}" contype="1" conaffinity="1"/>
     {lights}
     <camera name="{names.OVERVIEW_CAMERA}" pos="{numbers(OVERVIEW_POS)}"
             xyaxes="{_look_at_xyaxes(OVERVIEW_POS, OVERVIEW_TARGET)}" fovy="60"/>

@@ -31,6 +31,7 @@ _BOUNDS: dict[str, tuple[float, float]] = {
     "handle_x": (-_ODOMETRY, _ODOMETRY),
     "handle_y": (-_ODOMETRY, _ODOMETRY),
     "handle_z": (-_ODOMETRY, _ODOMETRY),
+    **{f"{arm}_hand_to_handle_{axis}": (-_ODOMETRY, _ODOMETRY) for arm in ("left", "right") for axis in "xyz"},
 }
 
 
@@ -43,6 +44,6 @@ def _table(names: tuple[str, ...]) -> np.ndarray:
 STATE_BOUNDS = _table(STATE_NAMES)
 """(20, 2) sane low/high of the state entries."""
 PRIVILEGED_BOUNDS = _table(PRIVILEGED_NAMES)
-"""(10, 2) sane low/high of the privileged entries."""
+"""(16, 2) sane low/high of the privileged entries."""
 ACTION_BOUNDS = _table(ACTION_NAMES)
 """(17, 2) sane low/high of an action row (a robot refuses a chunk beyond them)."""

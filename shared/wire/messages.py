@@ -46,7 +46,7 @@ class EpisodeMark:
 class Observation:
     """One control step of one robot (robot -> gateway, key ``doorpass/<robot>/observation``).
 
-    ``state`` (20,) float32 and ``privileged`` (10,) float32 or ``None``, layouts of
+    ``state`` (20,) float32 and ``privileged`` (16,) float32 or ``None``, layouts of
     :mod:`doorpass.layout`; ``images`` {camera: (H, W, 3) uint8}; ``stamp_ns`` the robot's clock when
     the observation was taken, ns since the Unix epoch; ``seq`` increases by at least 1 every message
     of one robot ``session`` (a number the robot draws anew at each start); ``request`` asks the

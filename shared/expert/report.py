@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from doorpass.commandline import progress
+from doorpass.progress import progress
 from doorpass.errors import DoorpassError
 from doorpass.sim.config import SCENARIOS
 
@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     runner = EpisodeRunner(sim_config)
     episodes = []
     try:
-        for index in progress(range(args.episodes), total=args.episodes, desc="expert episodes"):
+        for index in progress(range(args.episodes), total=args.episodes, desc="expert", unit="episodes"):
             video = None
             if index == 0 and args.video:
                 from doorpass.sim.video import EpisodeVideo

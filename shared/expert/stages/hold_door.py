@@ -1,0 +1,66 @@
+"""``hold_door``: the left hand braces the leaf's back face; the right lets go and folds."""
+
+from __future__ import annotations
+
+from doorpass.expert.stages.base import FINISHED, Outcome, NeedsRecovery, Stage, StageContext
+from doorpass.expert.stages.keypoints import PUSH_FREE_AXIS
+from doorpass.expert.stages.motion import CLOSED, OPEN
+from doorpass.expert.stages.observation import Observation
+
+
+class HoldDoor(Stage):
+    """The left hand, fingers closed and pointing down, reaches round the free edge and presses a
+    finger on the leaf's back face (at the door angle found on entry); the right hand lets go,
+    backs off and folds."""
+
+    name = "hold_door"
+
+    def __init__(self, context: StageContext) -> None:
+        super().__init__(context)
+        self.doing = self._beyond_edge
+        self.brace_angle = 0.0
+        """Door angle the brace is placed for, rad (the angle on entry)."""
+        self.released_at = 0
+        """Step of the stage at which the right hand opened."""
+
+    def enter(self, obs: Observation) -> None:
+        self.doing = self._beyond_edge
+        self.motion.task_space("left")
+        self.motion.weights["left"] = PUSH_FREE_AXIS
+        self.brace_angle = obs.door_angle
+
+    def step(self, obs: Observation) -> Outcome | None:
+        s = self.config
+        outcome = self.doing(obs)
+        if outcome is not None:
+            return outcome
+        if obs.door_angle < s.min_wide_angle - s.door_lost_margin:
+            return NeedsRecovery("door pushed shut while bracing it")
+        return None
+
+    def _beyond_edge(self, obs: Observation) -> None:
+        """Beyond the free edge, behind the leaf's plane."""
+        s, motion = self.config, self.motion
+        motion.scheduler.set_gripper("left", CLOSED)
+        motion.keyframe("left", self.keypoints.brace(self.brace_angle, s.edge_clearance), obs)
+        if motion.reached("left", obs, s.brace_reached_tol):
+            self.doing = self._press
+
+    def _press(self, obs: Observation) -> None:
+        """A closed finger onto the back face, pressing."""
+        s, motion = self.config, self.motion
+        motion.keyframe("left", self.keypoints.brace(self.brace_angle, -s.brace_press), obs, speed=s.contact_speed_share)
+        if motion.scheduler.arrived("left") and motion.ik_error["left"] < s.brace_press_error:
+            motion.scheduler.set_gripper("right", OPEN)
+            self.released_at, self.doing = self.steps, self._release_right
+
+    def _release_right(self, obs: Observation) -> None:
+        if self.seconds(self.released_at) > self.config.release_settle:
+            self.motion.keyframe("right", self.motion.backed_off("right", obs, self.config.release_backoff), obs)
+            self.doing = self._fold_right
+
+    def _fold_right(self, obs: Observation) -> Outcome | None:
+        if not self.motion.scheduler.arrived("right"):
+            return None
+        self.motion.stow("right")
+        return FINISHED

@@ -1,0 +1,89 @@
+"""Where on the door the hands go: keypoints on the lever and the leaf, and how a hand holds each.
+
+Every keypoint is a world TCP pose (position (3,) m, rotation (3, 3)) computed from the door model's
+own kinematics for a given door and handle angle (rad), so a stage can aim where the door will be.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from doorpass.expert.config import StageConfig
+from doorpass.expert.door_model import DoorModel
+from doorpass.expert.geometry import yaw_rotation
+from doorpass.expert.stages.observation import Observation
+
+FINGER_OUTER = 0.011
+"""Distance from the TCP axis to a closed finger pad's outer face, m."""
+LEVER_FREE_AXIS = np.array([1.0, 0.2, 1.0])
+"""IK orientation weights about the TCP's x, y, z while on the lever: loose about the closing axis
+y (pads clamp the lever from above and below whatever the hand's heading)."""
+PUSH_FREE_AXIS = np.array([1.0, 1.0, 0.0])
+"""... while pushing the leaf: free about the approach axis z."""
+EDGE_PINCH_AXES = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+"""TCP axes (columns x, y, z) in the leaf frame pinching the free edge: approach along the leaf
+toward the hinge, pads closing across the leaf's thickness."""
+BRACE_AXES = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+"""TCP axes in the leaf frame bracing the back face: approach straight down, closing axis along
+the leaf's normal."""
+
+
+class DoorKeypoints:
+    """Keypoints of the stage geometry (``StageConfig``) on one door model."""
+
+    def __init__(self, door: DoorModel, config: StageConfig) -> None:
+        self.door = door
+        self.config = config
+
+    def lever(self, arm: str, door_angle: float, handle_angle: float, standoff: float = 0.0):
+        """``arm``'s grasp on the lever (the lever between its pads), ``standoff`` m in front of it."""
+        s = self.config
+        along = s.right_lever_along if arm == "right" else s.left_lever_along
+        return self.door.lever_keypoint(along, door_angle, handle_angle, standoff - s.grasp_depth)
+
+    def slipped(self, arm: str, obs: Observation) -> bool:
+        """``arm``'s TCP is farther than ``slip_distance`` from its lever keypoint (at the measured
+        door and handle angles): the grasp slipped."""
+        keypoint, _ = self.lever(arm, obs.door_angle, obs.handle_angle)
+        return float(np.linalg.norm(obs.tcp[arm] - keypoint)) > self.config.slip_distance
+
+    def edge_pinch(self, door_angle: float, outside: float):
+        """Right hand pinching the leaf's free edge below the handle; ``outside`` m off the edge.
+
+        The TCP approaches along the leaf toward the hinge, its pads closing across the leaf.
+        """
+        s, door = self.config, self.door
+        local = np.array([-0.5 * door.leaf_thickness, door.leaf_edge_y + s.pinch_depth - outside, s.pinch_height])
+        position, leaf = door.leaf_point(local, door_angle)
+        return position, leaf @ EDGE_PINCH_AXES
+
+    def brace(self, door_angle: float, behind: float):
+        """Left hand hanging down behind the leaf near its free edge, a closed finger's outer face on
+        the back face; ``behind`` m between that face and the leaf (negative: pressed into it)."""
+        s, door = self.config, self.door
+        local = np.array([FINGER_OUTER + behind, door.leaf_edge_y + s.brace_from_edge, s.brace_height])
+        position, leaf = door.leaf_point(local, door_angle)
+        return position, leaf @ BRACE_AXES
+
+    def sliding_brace(self, obs: Observation):
+        """The brace slid along the back face to the point beside the robot's ``brace_anchor``,
+        pressing ``brace_press`` into the leaf, between the free edge and the hinge."""
+        s, door = self.config, self.door
+        along, leaf = self._anchor_along_leaf(obs)
+        along = float(np.clip(along, door.leaf_edge_y + s.brace_edge_margin, -s.brace_release_from_hinge))
+        local = np.array([FINGER_OUTER - s.brace_press, along, s.brace_height])
+        position, _ = door.leaf_point(local, obs.door_angle)
+        return position, leaf @ BRACE_AXES
+
+    def brace_at_hinge(self, obs: Observation) -> bool:
+        """The sliding brace would come closer than ``brace_release_from_hinge`` to the hinge."""
+        along, _ = self._anchor_along_leaf(obs)
+        return along > -self.config.brace_release_from_hinge
+
+    def _anchor_along_leaf(self, obs: Observation) -> tuple[float, np.ndarray]:
+        """Leaf-frame y (m, negative toward the free edge) of the base-frame ``brace_anchor``, and the
+        leaf's rotation (3, 3)."""
+        anchor_xy = self.config.brace_anchor
+        anchor = yaw_rotation(obs.base_pose[2]) @ np.array([*anchor_xy, 0.0]) + np.r_[obs.base_pose[:2], 0.0]
+        origin, leaf = self.door.leaf_point(np.zeros(3), obs.door_angle)
+        return float((leaf.T @ (anchor - origin))[1]), leaf

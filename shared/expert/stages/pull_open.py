@@ -1,0 +1,65 @@
+"""``pull_open``: the right hand pulls the lever along the door's arc while the base backs away."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from doorpass.expert.base_paths import along_polyline
+from doorpass.expert.stages.base import FINISHED, Outcome, NeedsRecovery, Stage, StageContext
+from doorpass.expert.stages.observation import Observation
+
+
+class PullOpen(Stage):
+    """The hand's keyframe runs along the lever's arc a little ahead of the door, to ``pull_angle``;
+    the base reverses along an arc that turns it toward the opening leaf (its heading falls by
+    ``pull_turn``), backing as far as the handle comes toward it so the arm keeps its reach. The
+    left arm goes to its guard pose: folded, it would meet the opening leaf."""
+
+    name = "pull_open"
+
+    def __init__(self, context: StageContext) -> None:
+        super().__init__(context)
+        self.backing = np.zeros(0)
+        """(K,) how far the base backs away (m) by each door angle of ``angles``."""
+        self.angles = np.zeros(0)
+        """(K,) door angles, rad, 0 .. ``pull_angle``."""
+        self.best_angle = 0.0
+        """Largest door angle so far, rad ..."""
+        self.best_step = 0
+        """... reached at this step of the stage."""
+
+    def enter(self, obs: Observation) -> None:
+        s, motion = self.config, self.motion
+        angles = np.linspace(0.0, s.pull_angle, s.pull_table_points)
+        handle_x = np.array([self.keypoints.lever("right", a, s.handle_press)[0][0] for a in angles])
+        self.backing = (handle_x[0] - handle_x) * s.pull_backing
+        self.angles = angles
+        self.context.pull_start = obs.base_pose.copy()
+        self.best_angle, self.best_step = obs.door_angle, 0
+        motion.joint_move("left", s.left_guard)
+        distance = np.linspace(0.0, self.backing[-1], s.pull_path_points)
+        yaw = obs.base_pose[2] + s.pull_turn * distance / distance[-1]
+        step = np.diff(distance, prepend=0.0)
+        x = obs.base_pose[0] - np.cumsum(np.cos(yaw) * step)
+        y = obs.base_pose[1] - np.cumsum(np.sin(yaw) * step)
+        motion.mpc.follow(along_polyline(np.stack([x, y], 1), s.pull_speed, s.pull_path_accel, motion.dt, reverse=True))
+
+    def step(self, obs: Observation) -> Outcome | None:
+        s, motion = self.config, self.motion
+        if self.keypoints.slipped("right", obs):
+            return NeedsRecovery("grasp slipped while pulling")
+        if obs.latched:
+            return NeedsRecovery("door shut again while pulling")
+        if obs.door_angle > self.best_angle + s.pull_progress:
+            self.best_angle, self.best_step = obs.door_angle, self.steps
+        elif self.seconds(self.best_step) > s.stall_time:
+            return NeedsRecovery("door stopped following the pull")
+        # the door angle by which the handle has come as far toward the base as it has backed
+        backed = float(np.linalg.norm(obs.base_pose[:2] - self.context.pull_start[:2]))
+        matching = float(np.interp(backed, self.backing, self.angles))
+        commanded = min(matching + s.pull_match_lead * s.pull_lead, obs.door_angle + s.pull_lead, s.pull_angle)
+        keypoint = self.keypoints.lever("right", commanded, s.handle_press)
+        motion.keyframe("right", keypoint, obs, speed=s.holding_speed_share)
+        if obs.door_angle >= s.pull_angle - s.pull_end_margin and motion.base_arrived(obs, s.pull_end_tol):
+            return FINISHED
+        return None
