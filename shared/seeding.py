@@ -17,9 +17,10 @@ def scene_seed(collection_seed: int, index: int) -> int:
     return int(state[0])
 
 
-TUNING_SEEDS: tuple[int, ...] = (0, 1, 3, 5, 7, 11, 2024, 4048)
+TUNING_SEEDS: tuple[int, ...] = (0, 1, 3, 5, 7, 11, 2024, 4048, 314159)
 """Seeds the project's own tuning used, in one place: the expert was tuned on collections with
-these seeds, and policy recipes were compared by evaluations with these seeds. Figures the project
+these seeds, and policy recipes and checkpoints were compared and chosen by evaluations with these
+seeds (314159: the learning curves that picked each run's checkpoint). Figures the project
 reports come from other seeds (``docs/evaluation.md`` says which); a test that needs an episode
 nobody tuned on picks a seed outside this tuple."""
 

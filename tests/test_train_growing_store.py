@@ -60,12 +60,14 @@ def test_episodes_added_during_a_run_are_trained_on_from_the_next_checkpoint(tmp
     tags = client.get_run(summary["run_id"]).data.tags
     assert tags["doorpass.dataset.episodes"] == "5"
     assert tags["doorpass.dataset.fingerprint"] == EpisodeStore.open(store_path).fingerprint()
-    grew = re.search(r"store grew: 5 episodes from step (\d+) on", stderr)
-    assert grew, stderr[-3000:]
+    # the two episodes are written one after the other, so a checkpoint may fall between them: the
+    # first growth the trainer reports is where the shifted actions start
+    growths = [(int(n), int(step)) for n, step in re.findall(r"store grew: (\d+) episodes from step (\d+) on", stderr)]
+    assert growths and growths[-1][0] == 5, stderr[-3000:]
     assert client.get_run(summary["run_id"]).info.status == "FINISHED"
 
     # 2 of the 5 episodes are new, so nearly every batch of 16 windows holds some of theirs
-    since = int(grew.group(1))
+    since = growths[0][1]
     losses = {m.step: m.value for m in client.get_metric_history(summary["run_id"], "train/loss")}
     before = [losses[step] for step in range(1, since + 1)]
     after = [losses[step] for step in range(since + 1, since + 6)]
