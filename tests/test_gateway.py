@@ -93,6 +93,20 @@ class Robot:
         replies = list(self.zenoh.get(f"doorpass/{self.robot}/status", timeout=5.0))
         return decode_status(replies[0].ok.payload.to_bytes())
 
+    def status_until(self, check, timeout_s: float = 60.0) -> dict:
+        """Poll the status until ``check(status)`` holds; fail with the last status after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while not check(status := self.status()):
+            assert time.monotonic() < deadline, status
+            time.sleep(0.3)
+        return status
+
+    def version_serving(self, seq: int) -> str:
+        """Request a chunk for a state model's observation ``seq``; the model version that answered."""
+        observation = self.observation(seq, True, privileged=np.zeros(len(PRIVILEGED_NAMES), np.float32))
+        self.send(encode_observation(observation))
+        return self.chunk_for(seq).model.version
+
     def close(self) -> None:
         self.zenoh.close()
 
@@ -312,23 +326,14 @@ def test_the_gateway_follows_its_alias_and_keeps_serving_when_a_version_fails_to
         seq = iter(range(1, 1000))
 
         def served_by() -> str:
-            n = next(seq)
-            robot.send(encode_observation(robot.observation(n, True, privileged=np.zeros(len(PRIVILEGED_NAMES), np.float32))))
-            return robot.chunk_for(n).model.version
-
-        def status_until(check, timeout_s: float = 60.0) -> dict:
-            deadline = time.monotonic() + timeout_s
-            while not check(status := robot.status()):
-                assert time.monotonic() < deadline, status
-                time.sleep(0.3)
-            return status
+            return robot.version_serving(next(seq))
 
         assert robot.status()["model"]["version"] == first and served_by() == first
         second = promote("b")
-        status_until(lambda s: s["model"]["version"] == second)
+        robot.status_until(lambda s: s["model"]["version"] == second)
         assert served_by() == second
         third = promote("c")
-        status = status_until(lambda s: (s["model_update"] or {}).get("state") == "failed")
+        status = robot.status_until(lambda s: (s["model_update"] or {}).get("state") == "failed")
         assert status["model_update"]["version"] == third and "does not load" in status["model_update"]["error"]
         assert status["model"]["version"] == second and served_by() == second
     finally:

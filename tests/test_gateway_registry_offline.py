@@ -11,14 +11,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from doorpass.layout import PRIVILEGED_NAMES
-from doorpass.wire import encode_observation
 from mlflow_support import wait_healthy
 from test_gateway import Robot
 from wire_support import GatewayProcess, free_port, save_tiny_model
@@ -82,29 +78,20 @@ def test_the_gateway_keeps_serving_its_version_while_the_registry_is_away_and_sa
         seq = iter(range(1, 1000))
 
         def served_by() -> str:
-            n = next(seq)
-            robot.send(encode_observation(robot.observation(n, True, privileged=np.zeros(len(PRIVILEGED_NAMES), np.float32))))
-            return robot.chunk_for(n).model.version
-
-        def status_until(check, timeout_s: float = 60.0) -> dict:
-            deadline = time.monotonic() + timeout_s
-            while not check(status := robot.status()):
-                assert time.monotonic() < deadline, status
-                time.sleep(0.3)
-            return status
+            return robot.version_serving(next(seq))
 
         status = robot.status()
         assert (status["registry_reachable"], status["registry_error"]) == (True, None)
         assert served_by() == version
 
         server.stop()
-        status = status_until(lambda s: s["registry_reachable"] is False)
+        status = robot.status_until(lambda s: s["registry_reachable"] is False)
         assert "does not answer" in status["registry_error"] and server.url in status["registry_error"]
         assert status["model"]["version"] == version and status["model_update"] is None
         assert served_by() == version
 
         server.start()  # the gateway looks (and fails) again meanwhile: still one line in its log
-        status = status_until(lambda s: s["registry_reachable"] is True)
+        status = robot.status_until(lambda s: s["registry_reachable"] is True)
         assert status["registry_error"] is None and status["model"]["version"] == version
     finally:
         if robot is not None:
