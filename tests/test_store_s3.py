@@ -76,7 +76,9 @@ def s3_server(tmp_path_factory):
     log = open(tmp_path_factory.mktemp("moto") / "server.log", "wb")
     # The first 3 requests are let through unsigned: they create the user, its key and its policy.
     env = {**os.environ, "INITIAL_NO_AUTH_ACTION_COUNT": "3"}
-    server = subprocess.Popen(["moto_server", "-H", "127.0.0.1", "-p", str(port)], stdout=log, stderr=log, env=env)
+    # moto of this environment, not whatever `moto_server` comes first on PATH
+    command = [sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p", str(port)]
+    server = subprocess.Popen(command, stdout=log, stderr=log, env=env)
     endpoint = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 30
     while True:  # wait for the port without sending a request (it would count as one of the 3)
