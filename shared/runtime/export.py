@@ -326,7 +326,7 @@ def _quantize(
         "windows": len(windows),
         "method": "percentile 99.999",
         "format": "QDQ",
-        "weights": "int8 per channel",
+        "weights": "int8 per channel, 7-bit range",
         "activations": "uint8 per tensor",
     }
 
@@ -344,12 +344,14 @@ def _quantize_graph(path: Path, reader: CalibrationDataReader) -> None:
     keep_float = [node.name for node in model.graph.node if resize.intersection(node.input)]
     quantized = path.with_name(f"{path.stem}.int8.onnx")
     # uint8 activations with int8 weights: ONNX Runtime's fast x86 kernels; int8 activations gave the
-    # same error here and ran slower
+    # same error here and ran slower. Weights in 7 bits (reduce_range): x86 CPUs without VNNI
+    # multiply u8 x s8 pairs into saturating 16-bit sums, which 8-bit weights overflow (the test's
+    # mean error was 0.012 on an AVX2-only CPU, 0.0074 with 7 bits)
     with contextlib.redirect_stdout(io.StringIO()):  # the calibrator prints its progress
         quantize_static(
             str(prepared), str(quantized), reader, quant_format=QuantFormat.QDQ, per_channel=True,
             activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8, op_types_to_quantize=list(_QUANTIZED_OPS),
-            nodes_to_exclude=keep_float, calibrate_method=CalibrationMethod.Percentile,
+            nodes_to_exclude=keep_float, calibrate_method=CalibrationMethod.Percentile, reduce_range=True,
         )  # fmt: skip
     os.replace(quantized, path)
     prepared.unlink()
