@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from doorpass.layout import PRIVILEGED_NAMES
+from doorpass.services.robot_gateway.watchdog import OVERDUE, SILENCE, Watchdog
 from doorpass.wire import EpisodeMark, Observation, decode_chunk, decode_status, encode_observation
 from doorpass.wire.frame import PREFIX
 from wire_support import (
@@ -272,6 +273,50 @@ def test_the_watchdog_commands_a_safe_stop_when_observations_stop(gateway):
         assert robot.status()["watchdog"]["state"] == "ok"
     finally:
         robot.close()
+
+
+def test_the_watchdog_trips_once_per_silence_and_once_per_overdue_prediction():
+    watchdog = Watchdog(timeout_ns=100, prediction_timeout_ns=50)
+    assert watchdog.check(1_000, None) is None  # no observation yet: nothing to stop
+    watchdog.observed(0)
+    assert watchdog.check(100, None) is None
+    assert watchdog.check(101, None) == SILENCE
+    assert watchdog.check(500, None) is None  # once per trip
+    watchdog.observed(600)
+    assert watchdog.check(5_000, 4_990) is None  # silence does not count while a chunk is computed
+    assert watchdog.check(5_041, 4_990) == OVERDUE  # the prediction's own clock does
+    assert watchdog.check(9_000, 4_990) is None  # once per prediction
+    assert watchdog.check(9_040, 9_000) is None and watchdog.check(9_051, 9_000) == OVERDUE  # the next one
+    assert watchdog.to_json() | {"timeout_ms": None} == {
+        "state": "tripped", "timeout_ms": None, "trips": 3, "last_trip": OVERDUE,
+        "prediction_timeout_ms": 5e-05, "overdue_predictions": 2,
+    }
+
+
+def test_a_prediction_past_its_deadline_gets_a_safe_stop_and_its_chunk_is_never_sent(tmp_path):
+    """A real model slower than the deadline (100 DDIM steps against 1 ms): the robot is told to
+    stop while the prediction runs, and the chunk it finally makes is dropped."""
+    model = save_tiny_model(tmp_path / "slow", "diffusion", num_inference_steps=100)
+    process = GatewayProcess(model, "gw-slow", tmp_path, ["--prediction-timeout-ms", "1", "--watchdog-ms", "10000"])
+    try:
+        process.wait_ready()
+        robot = Robot(process.port, session=4004, robot="gw-slow")
+        try:
+            for seq in (1, 2):  # and the gateway goes on with the next request
+                robot.send(encode_observation(robot.observation(seq, request=True)))
+                stop = robot.chunk_for(seq, safe_stop=True)
+                assert stop.reason == "prediction_overdue" and stop.actions.shape == (1, 17)
+                status = robot.status_until(lambda s, seq=seq: s["late_chunks_dropped"] == seq)
+            assert status["chunks_sent"] == 0 and status["safe_stops_sent"] == 2
+            assert status["watchdog"]["overdue_predictions"] == 2 and status["watchdog"]["last_trip"] == "prediction_overdue"
+            time.sleep(0.5)
+            while not robot.chunks.empty():
+                assert robot.chunks.get().safe_stop  # no late chunk ever reached the robot
+        finally:
+            robot.close()
+    finally:
+        process.kill()
+    assert "a prediction passed 1 ms: safe stop" in process.log.read_text()
 
 
 def test_a_second_gateway_for_a_served_robot_a_port_in_use_and_a_missing_alias_are_refused(gateway, tmp_path):

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -19,11 +20,11 @@ from doorpass.policy.checkpoint import save_policy
 from policy_inputs import random_stats, tiny
 
 
-def save_tiny_model(folder: Path, kind: str, seed: int = 0) -> Path:
+def save_tiny_model(folder: Path, kind: str, seed: int = 0, **changes) -> Path:
     """A tiny eval-ready checkpoint of ``kind`` (``state``: no cameras; ``diffusion``: three 24x32
-    cameras) with random weights drawn from ``seed``."""
+    cameras) with random weights drawn from ``seed``; ``changes`` replace fields of its config."""
     torch.manual_seed(seed)
-    config = tiny(kind)
+    config = dataclasses.replace(tiny(kind), **changes)
     save_policy(folder, make_policy(config, random_stats(config, seed)).eval())
     return folder
 

@@ -38,6 +38,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="silence after which a safe stop goes out; also how old an observation may be (default: 500)",
     )
     serve.add_argument(
+        "--prediction-timeout-ms", type=positive_int, default=2000, metavar="N",
+        help="a prediction running longer than this gets a safe stop, and its chunk is dropped (default: 2000)",
+    )
+    serve.add_argument(
         "--poll-alias-s", type=positive_float, default=10.0, metavar="S",
         help="seconds between looks at the alias (default: 10)",
     )

@@ -6,7 +6,8 @@ Threads (``docs/gateway.md`` describes the timing):
   and keep the newest T_o observations taken, never a queue of stale ones;
 * the worker feeds them to the predictor in order and, when the robot asked for a chunk, predicts
   one for the newest observation and publishes it; it swaps in a newly loaded model between chunks;
-* the watchdog publishes a safe stop when observations stop coming;
+* the watchdog publishes a safe stop when observations stop coming or a prediction overruns
+  its deadline (whose chunk, when it comes, is dropped);
 * the alias poller (``NAME@ALIAS`` models) loads a version the alias moved to, in the background;
   while the registry does not answer, the loaded version keeps serving and status says so.
 """
@@ -26,7 +27,7 @@ from doorpass.errors import DoorpassError
 from doorpass.services.robot_gateway.intake import ModelInputs, ObservationGate
 from doorpass.services.robot_gateway.models import LoadedModel, ModelError, ModelSource, RegistryUnreachable
 from doorpass.services.robot_gateway.status import GatewayStats
-from doorpass.services.robot_gateway.watchdog import Watchdog
+from doorpass.services.robot_gateway.watchdog import OVERDUE, SILENCE, Watchdog
 from doorpass.wire import (
     ActionChunk,
     Answered,
@@ -56,12 +57,14 @@ class GatewayConfig:
     """One gateway: the robot it serves, its zenoh session, its watchdog and alias polling.
 
     ``watchdog_ms``: silence (no observation, no chunk) after which a safe stop goes out; also the
-    freshness window of observations. ``poll_alias_s``: seconds between looks at the alias.
+    freshness window of observations. ``prediction_timeout_ms``: how long one prediction may run
+    before a safe stop goes out. ``poll_alias_s``: seconds between looks at the alias.
     """
 
     robot_id: str
     session: SessionConfig
     watchdog_ms: int = 500
+    prediction_timeout_ms: int = 2000
     poll_alias_s: float = 10.0
 
 
@@ -80,7 +83,7 @@ class Gateway:
         self.source = source
         self.keys = RobotKeys(config.robot_id)
         self.stats = GatewayStats()
-        self.watchdog = Watchdog(config.watchdog_ms * 1_000_000)
+        self.watchdog = Watchdog(config.watchdog_ms * 1_000_000, config.prediction_timeout_ms * 1_000_000)
         self._gate = ObservationGate(config.robot_id, config.watchdog_ms * 1_000_000)
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -98,7 +101,10 @@ class Gateway:
         self._registry_error: str | None = None
         self._pending: deque[_Taken] = deque()
         self._request = False
-        self._busy = False
+        self._predicting_since: int | None = None
+        """``time.time_ns()`` when the worker took the observations it is working on; ``None``: idle."""
+        self._overdue = False
+        """The work in progress overran its deadline (a safe stop went out): its chunk is dropped."""
         self._history: deque[Observation] = deque()
         """This episode's newest T_o observations (replayed into a model swapped in mid-episode)."""
         self._episode: tuple[int, int] | None = None
@@ -249,12 +255,12 @@ class Gateway:
                 taken = list(self._pending)
                 self._pending.clear()
                 request, self._request = self._request, False
-                self._busy = True
+                self._predicting_since, self._overdue = time.time_ns(), False
             try:
                 self._answer(taken, request)
             finally:
                 with self._cond:
-                    self._busy = False
+                    self._predicting_since = None
 
     def _answer(self, taken: list[_Taken], request: bool) -> None:
         """Feed the observations taken to the predictor; publish a chunk for the newest if asked."""
@@ -276,6 +282,11 @@ class Gateway:
             print(f"gateway: model failed, safe stop: {error}", file=sys.stderr)
             self._publish_safe_stop(newest.observation, "model_error")
             return
+        with self._cond:
+            if self._overdue:  # the robot was told to stop: an old answer must not restart it
+                self.stats.late_chunks_dropped += 1
+                print(f"gateway: dropped a chunk past the {self.config.prediction_timeout_ms} ms deadline", file=sys.stderr)
+                return
         self._publish(rows, newest.observation, safe_stop=False, reason=None)
         with self._cond:
             self.stats.chunks_sent += 1
@@ -335,14 +346,18 @@ class Gateway:
     # ------------------------------------------------------------------ watchdog and alias
 
     def _watch(self) -> None:
-        period = min(0.05, self.config.watchdog_ms / 4000)
+        period = max(0.002, min(0.05, self.config.watchdog_ms / 4000, self.config.prediction_timeout_ms / 4000))
         while not self._stop.wait(period):
             with self._cond:
-                tripped = self.watchdog.check(time.time_ns(), self._busy)
+                reason = self.watchdog.check(time.time_ns(), self._predicting_since)
+                self._overdue = self._overdue or reason == OVERDUE
                 last = self._last_taken
-            if tripped:
+            if reason == SILENCE:
                 print(f"gateway: no observation for {self.config.watchdog_ms} ms: safe stop", file=sys.stderr)
-                self._publish_safe_stop(last, "watchdog")
+            elif reason == OVERDUE:
+                print(f"gateway: a prediction passed {self.config.prediction_timeout_ms} ms: safe stop", file=sys.stderr)
+            if reason is not None:
+                self._publish_safe_stop(last, reason)
 
     def _poll(self) -> None:
         while not self._stop.wait(self.config.poll_alias_s):

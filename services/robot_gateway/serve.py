@@ -36,7 +36,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         file=args.config,
         default_listen=(DEFAULT_GATEWAY_ENDPOINT,),
     )
-    config = GatewayConfig(robot_id, session, watchdog_ms=args.watchdog_ms, poll_alias_s=args.poll_alias_s)
+    config = GatewayConfig(
+        robot_id, session, watchdog_ms=args.watchdog_ms, prediction_timeout_ms=args.prediction_timeout_ms,
+        poll_alias_s=args.poll_alias_s,
+    )
     started = time.perf_counter()
     stop = threading.Event()
     with tempfile.TemporaryDirectory(prefix="doorpass-gateway-") as scratch:

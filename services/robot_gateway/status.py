@@ -25,6 +25,8 @@ class GatewayStats:
     """Robot session of the newest observation taken."""
     chunks_sent: int = 0
     safe_stops_sent: int = 0
+    late_chunks_dropped: int = 0
+    """Chunks whose prediction finished after its deadline had sent a safe stop: never published."""
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REASONS, 0))
     """Refused messages by reason (every reason listed, zeros included)."""
     latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW))
@@ -44,6 +46,7 @@ class GatewayStats:
             "last_session": self.last_session,
             "chunks_sent": self.chunks_sent,
             "safe_stops_sent": self.safe_stops_sent,
+            "late_chunks_dropped": self.late_chunks_dropped,
             "rejected": dict(self.rejected),
             "rejected_total": sum(self.rejected.values()),
             "latency_ms": self.latency_ms(),
