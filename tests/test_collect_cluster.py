@@ -93,9 +93,15 @@ class TwoNodeCluster:
             )
             if index == 0:
                 time.sleep(3)  # let the head's GCS come up before the second node dials it
-        subprocess.run(
-            [sys.executable, "-c", WAIT_FOR_NODES, self.address, self.dashboard], check=True, timeout=120
-        )
+        for _ in range(3):  # on a loaded machine the head's GCS may not answer the first driver in time
+            waited = subprocess.run(
+                [sys.executable, "-c", WAIT_FOR_NODES, self.address, self.dashboard], capture_output=True, text=True,
+                timeout=120,
+            )
+            if waited.returncode == 0:
+                break
+        else:
+            raise AssertionError(f"the two-node cluster did not come up: {waited.stderr[-2000:]}")
 
     def stop(self) -> None:
         for process in reversed(self.processes):
