@@ -8,7 +8,8 @@ import time
 
 import pytest
 
-from doorpass.robot_sim.link import RobotLink
+from doorpass.layout import STATE_NAMES
+from doorpass.robot_sim.link import RobotLink, RobotLinkError
 from doorpass.robot_sim.robot import SimRobot
 from doorpass.runtime import PolicyAdapter, load_predictor
 from doorpass.services.evaluator.episodes import run_policy_episode
@@ -121,3 +122,46 @@ def test_a_request_the_gateway_refused_as_stale_is_sent_again_and_the_episode_is
     assert late.delayed == 1 and stale_refusals >= 1
     keys = [k for k in reference if k != "chunk_seconds"]
     assert {k: outcome[k] for k in keys} == {k: reference[k] for k in keys}
+
+
+class _OdometryFault:
+    """The environment with a faulty odometry: every observation's ``odom_yaw`` reads 5 rad,
+    beyond the codec's sane +-4 rad."""
+
+    def __init__(self, env) -> None:
+        self.env = env
+
+    def _faulty(self, observation):
+        state = observation["state"].copy()
+        state[STATE_NAMES.index("odom_yaw")] = 5.0
+        return {**observation, "state": state}
+
+    def reset(self, **kwargs):
+        observation, info = self.env.reset(**kwargs)
+        return self._faulty(observation), info
+
+    def step(self, action):
+        observation, *rest = self.env.step(action)
+        return (self._faulty(observation), *rest)
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+
+def test_a_request_the_codec_refuses_ends_the_run_naming_the_value_not_after_the_wait(served):
+    model, gateway = served
+    link = RobotLink(ROBOT, SessionConfig(connect=(endpoint(gateway.port),)))
+    link.open(wait_s=30)
+    predictor = load_predictor(model)
+    env = DoorPassEnv("paper", "nominal", tuple(SIM), cameras=tuple(predictor.config.cameras))
+    try:
+        robot = SimRobot(link, _OdometryFault(env), wait_s=120)
+        with pytest.raises(RobotLinkError) as refused:
+            robot.run_episode(SEED, 0, realtime=False)
+        out_of_range = link.status()["rejected"]["out_of_range"]
+    finally:
+        env.close()
+        link.close()
+    assert "(out_of_range)" in str(refused.value) and "odom_yaw" in str(refused.value)
+    assert "sending it again cannot help" in str(refused.value)
+    assert out_of_range >= 1

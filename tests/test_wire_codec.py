@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +27,7 @@ from doorpass.wire import (
     hold_action,
 )
 from doorpass.wire.frame import PREFIX
-from doorpass.layout import PRIVILEGED_NAMES
+from doorpass.layout import PRIVILEGED_NAMES, STATE_NAMES
 
 
 def observation(**changes) -> Observation:
@@ -162,6 +163,11 @@ def test_a_chunk_with_actions_beyond_the_sane_bounds_is_refused():
     chunk = ActionChunk("r1", 0, 0, None, ModelName("m", None, None), False, None, actions)
     with pytest.raises(WireError, match=r"actions\[1\]\[2\] \(lift\)"):
         decode_chunk(encode_chunk(chunk))
+    actions[1, 2] = 0.3
+    actions[0, 9] = 1.5  # left gripper: a measurement may pass the travel, a command may not
+    chunk = ActionChunk("r1", 0, 0, None, ModelName("m", None, None), False, None, actions)
+    with pytest.raises(WireError, match=r"actions\[0\]\[9\] \(left_gripper\)"):
+        decode_chunk(encode_chunk(chunk))
 
 
 def test_keys_and_robot_ids():
@@ -184,3 +190,16 @@ def test_the_hold_action_stops_the_base_and_holds_positions_and_grippers():
     assert (hold[9], hold[16]) == (np.float32(0.9), np.float32(0.1))
     measured = hold_action(state, None)
     assert (measured[9], measured[16]) == (state[12], state[19])
+
+
+def test_every_measurement_of_the_experts_reference_episode_passes_the_codec():
+    """The sane bounds hold what the simulated robot measures in a whole successful episode,
+    including the open right hand that the door leaf presses past the fingers' travel."""
+    recorded = np.load(Path(__file__).parent / "data" / "pinned" / "expert.npz", allow_pickle=False)
+    states, privileged = recorded["state"], recorded["privileged"]
+    right_gripper = states[:, STATE_NAMES.index("right_gripper")]
+    assert right_gripper.min() < -0.1, "the episode must reach the fingers' overtravel this test is about"
+    for step, (state, world) in enumerate(zip(states, privileged, strict=True)):
+        message = observation(seq=step, state=state, privileged=world)
+        decoded = decode_observation(encode_observation(message))
+        assert np.array_equal(decoded.state, state) and np.array_equal(decoded.privileged, world)

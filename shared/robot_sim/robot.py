@@ -28,7 +28,9 @@ from doorpass.errors import DoorpassError
 from doorpass.robot_sim.link import RobotLink, RobotLinkError
 from doorpass.seeding import scene_seed
 from doorpass.sim.outcome import EpisodeEnd
-from doorpass.wire import ActionChunk, EpisodeMark, Observation, hold_action
+from doorpass.wire import (
+    ActionChunk, EpisodeMark, Observation, WireError, decode_observation, encode_observation, hold_action,
+)
 
 REQUEST_RETRY_S = 1.0
 """Realtime: ask again when a request has gone unanswered this long."""
@@ -118,16 +120,19 @@ class SimRobot:
         latency (published -> received, s). A request the gateway refused (unanswered after
         ``REQUEST_RETRY_S`` and newer than the last observation its status says it admitted, e.g.
         stale after a pause of this process) is sent again with a new sequence number and stamp:
-        exact, as a refused observation never reached the model."""
+        exact, as a refused observation never reached the model. A refusal that sending again
+        cannot mend (the codec refuses the measurement itself) raises at once, with the reason."""
         deadline = time.monotonic() + self.wait_s
         while True:
-            seq, published = self._publish(mark, True, observation, info)
+            message, published = self._publish(mark, True, observation, info)
+            seq = message.seq
             while (left := deadline - time.monotonic()) > 0:
                 received = self._answer_to(seq, min(left, REQUEST_RETRY_S))
                 if received is not None:
                     chunk, arrival = received
                     return chunk, arrival - published
                 if self._refused(seq):
+                    _raise_if_unsendable(message)
                     break
             else:
                 raise RobotLinkError(f"no chunk answered observation {seq} within {self.wait_s:g} s")
@@ -184,10 +189,10 @@ class SimRobot:
             lead = min(chunk_rows, self._latency_steps(counters.latency_s) + 1)
             expired = outstanding is not None and time.perf_counter() - outstanding[1] > REQUEST_RETRY_S
             request = (outstanding is None and left <= lead) or expired
-            seq, sent = self._publish(EpisodeMark(mark.id, mark.seed, step), request, observation, info)
-            published[seq] = sent
+            message, sent = self._publish(EpisodeMark(mark.id, mark.seed, step), request, observation, info)
+            published[message.seq] = sent
             if request:
-                outstanding = (seq, sent)
+                outstanding = (message.seq, sent)
             if step in plan:
                 last_action = plan[step]
                 action = last_action
@@ -212,8 +217,8 @@ class SimRobot:
 
     # ------------------------------------------------------------------ both
 
-    def _publish(self, mark: EpisodeMark, request: bool, observation, info) -> tuple[int, float]:
-        """Publish one observation; returns its sequence number and ``time.perf_counter()`` at sending."""
+    def _publish(self, mark: EpisodeMark, request: bool, observation, info) -> tuple[Observation, float]:
+        """Publish one observation; returns it and ``time.perf_counter()`` at sending."""
         seq = self._seq
         self._seq += 1
         images = {camera: observation[camera] for camera in self.env.cameras}
@@ -223,8 +228,19 @@ class SimRobot:
         )
         sent = time.perf_counter()
         self.link.publish(message)
-        return seq, sent
+        return message, sent
 
     def _drain(self) -> None:
         while self.link.next_chunk(0) is not None:
             pass
+
+
+def _raise_if_unsendable(message: Observation) -> None:
+    """:class:`RobotLinkError` naming the codec's reason when ``message`` itself is refused (a value
+    out of range, say), which no resending mends; returns when the codec takes it."""
+    try:
+        decode_observation(encode_observation(message))
+    except WireError as error:
+        raise RobotLinkError(
+            f"the gateway refuses observation {message.seq} ({error.reason}): {error}; sending it again cannot help"
+        ) from None

@@ -35,13 +35,20 @@ _BOUNDS: dict[str, tuple[float, float]] = {
 }
 
 
-def _table(names: tuple[str, ...]) -> np.ndarray:
-    """(len(names), 2) float32: low and high of each entry (arm joints +-7 rad); float32 because
-    the values checked against them are."""
-    return np.array([_BOUNDS.get(name, (-_JOINT, _JOINT)) for name in names], dtype=np.float32)
+_MEASURED_GRIPPER = (-1.0, 2.0)
+"""A measured gripper closure (0 open .. 1 closed) may pass its travel: where the door leaf presses
+on the open right hand (``push_open``, ``drive_through``) the simulated fingers give way, down to
+-0.65 over 173 collected episodes. A commanded closure stays within -0.1 .. 1.1."""
 
 
-STATE_BOUNDS = _table(STATE_NAMES)
+def _table(names: tuple[str, ...], overrides: dict[str, tuple[float, float]] | None = None) -> np.ndarray:
+    """(len(names), 2) float32: low and high of each entry (arm joints +-7 rad), ``overrides``
+    first; float32 because the values checked against them are."""
+    bounds = {**_BOUNDS, **(overrides or {})}
+    return np.array([bounds.get(name, (-_JOINT, _JOINT)) for name in names], dtype=np.float32)
+
+
+STATE_BOUNDS = _table(STATE_NAMES, {f"{arm}_gripper": _MEASURED_GRIPPER for arm in ("left", "right")})
 """(20, 2) sane low/high of the state entries."""
 PRIVILEGED_BOUNDS = _table(PRIVILEGED_NAMES)
 """(16, 2) sane low/high of the privileged entries."""
