@@ -445,3 +445,28 @@ def test_over_tls_with_access_control_only_the_robots_certificate_is_heard(tmp_p
             if session is not None:
                 session.close()
         gateway.kill()
+
+
+def test_gateway_status_prints_what_the_status_query_answers_and_names_a_robot_nobody_serves(gateway):
+    robot = Robot(gateway.port, session=9090)
+    try:
+        robot.send(encode_observation(robot.observation(0, False, state=np.full(20, 9.0, np.float32))))  # out of range
+        refused = robot.status_until(lambda s: s["rejected"]["out_of_range"] >= 1)["rejected"]["out_of_range"]
+    finally:
+        robot.close()
+    base = ["gateway", "status", "--connect", endpoint(gateway.port)]
+    asked = subprocess.run(doorpass_command([*base, "--robot", ROBOT, "--json"]), env=quiet_env(),
+                           capture_output=True, text=True, timeout=120)
+    assert asked.returncode == 0, asked.stderr[-2000:]
+    status = json.loads(asked.stdout.strip().splitlines()[-1])
+    assert status["robot"] == ROBOT and status["model"]["cameras"] == list(CAMERAS)
+    assert status["rejected"]["out_of_range"] >= refused
+    readable = subprocess.run(doorpass_command([*base, "--robot", ROBOT]), env=quiet_env(),
+                              capture_output=True, text=True, timeout=120)
+    assert readable.returncode == 0 and f"robot: {ROBOT}" in readable.stdout.splitlines()
+    nobody = subprocess.run(doorpass_command([*base, "--robot", "nobody", "--wait-s", "1"]), env=quiet_env(),
+                            capture_output=True, text=True, timeout=120)
+    assert nobody.returncode == 2
+    assert nobody.stderr.strip().splitlines() == [
+        f"error: no gateway of robot 'nobody' answered a status query (connect {endpoint(gateway.port)}) within 1 s"
+    ]

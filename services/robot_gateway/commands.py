@@ -1,4 +1,4 @@
-"""Sub-commands of the serving side: ``gateway serve``, ``robot sim`` (``promote`` is the evaluator's)."""
+"""Sub-commands of the serving side: ``gateway serve``, ``gateway status``, ``robot sim``."""
 
 from __future__ import annotations
 
@@ -48,6 +48,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_tracking(serve)
     add_common(serve)
     serve.set_defaults(handler=lazy_handler("doorpass.services.robot_gateway.serve:run"))
+
+    status = actions.add_parser("status", help="ask the gateway serving a robot for its status")
+    status.add_argument("--connect", required=True, action="append", metavar="ENDPOINT", help="zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    status.add_argument("--robot", required=True, metavar="ID", help="the robot whose gateway is asked")
+    status.add_argument("--config", type=Path, metavar="ZENOH_JSON5", help="zenoh config file (TLS, access control, ...)")
+    status.add_argument(
+        "--wait-s", type=positive_float, default=5.0, metavar="S", help="how long to wait for the answer (default: 5)"
+    )
+    add_common(status)
+    status.set_defaults(handler=lazy_handler("doorpass.services.robot_gateway.query:run"))
 
     robot = subparsers.add_parser("robot", help="robots that speak the wire protocol")
     robot_actions = robot.add_subparsers(dest="robot_command", metavar="ACTION", parser_class=type(robot))
