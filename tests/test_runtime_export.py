@@ -137,8 +137,15 @@ def test_int8_artifacts_stay_within_the_stated_tolerance_on_store_windows(tmp_pa
     assert info.agreement["max_abs_error"] > 1e-6  # int8 really computed: not the fp32 graphs
     import onnx
 
-    ops = {node.op_type for node in onnx.load(str(info.path / info.denoiser)).graph.node}
-    assert {"QuantizeLinear", "DequantizeLinear"} <= ops
+    graph = onnx.load(str(info.path / info.denoiser)).graph
+    assert {"QuantizeLinear", "DequantizeLinear"} <= {node.op_type for node in graph.node}
+    # the output head of every denoising step stays float: its convolutions take float weights
+    dequantized = {node.output[0] for node in graph.node if node.op_type == "DequantizeLinear"}
+    head = [node for node in graph.node if node.name.startswith("/head/") and node.op_type == "Conv"]
+    body = [node for node in graph.node if not node.name.startswith("/head/") and node.op_type == "Conv"]
+    assert len(head) == 2 * config.num_inference_steps, [node.name for node in head]
+    assert not any(node.input[1] in dequantized for node in head)
+    assert all(node.input[1] in dequantized for node in body)
     assert read_deployment(info.path).agreement == info.agreement
 
 

@@ -56,6 +56,12 @@ _QUANTIZED_OPS = ("Conv", "ConvTranspose", "Gemm", "MatMul")
 """What int8 computes: the layers holding the weights; normalization, activations and the DDIM
 arithmetic between them stay float."""
 
+_FLOAT_HEAD_SCOPE = "/head/"
+"""Scope of the U-Net's output head (its last block and the 1x1 convolution to actions) in the
+denoiser graph's node names; it stays float in int8. Quantized, each denoising step's prediction
+leaves it rounded to the head's 8-bit output grid: a trained ``state`` policy that passed 20 of 20
+held-out scenes in fp32 passed 4 of 20 so (``docs/runtime.md``)."""
+
 
 class ExportError(DeploymentError):
     """A checkpoint cannot be exported as asked (policy type, precision, calibration data, output folder)."""
@@ -313,14 +319,14 @@ def _quantize(
         # in memory until it computes the ranges, and a window's T_o frames are nearly alike
         now = c.n_obs_steps - 1
         frames = [{"frame": w.batch["images"][camera][0, now : now + 1].numpy()} for w in windows for camera in cameras]
-        _quantize_graph(folder / name, _Feeds(frames))
+        _quantize_graph(folder / name, _Feeds(frames), float_scopes=())
     generator = torch.Generator().manual_seed(calibration.seed)
     feeds = []
     for w in windows:
         cond = policy.encode_observations(w.batch)
         noise = torch.randn((1, c.horizon, c.action_dim), generator=generator)
         feeds.append({"cond": cond.numpy(), "noise": noise.numpy()})
-    _quantize_graph(folder / DENOISER_FILE, _Feeds(feeds))
+    _quantize_graph(folder / DENOISER_FILE, _Feeds(feeds), float_scopes=(_FLOAT_HEAD_SCOPE,))
     return {
         "store": store_location(calibration.store),
         "windows": len(windows),
@@ -328,10 +334,13 @@ def _quantize(
         "format": "QDQ",
         "weights": "int8 per channel, 7-bit range",
         "activations": "uint8 per tensor",
+        "float": "frame resizing; the denoiser's output head",
     }
 
 
-def _quantize_graph(path: Path, reader: CalibrationDataReader) -> None:
+def _quantize_graph(path: Path, reader: CalibrationDataReader, float_scopes: tuple[str, ...]) -> None:
+    """Quantize the graph at ``path`` in place; the resize MatMuls and the nodes under each of
+    ``float_scopes`` (each must match some node) stay float."""
     import onnx
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quant_pre_process, quantize_static
 
@@ -342,6 +351,11 @@ def _quantize_graph(path: Path, reader: CalibrationDataReader) -> None:
     model = onnx.load(str(prepared))
     resize = {init.name for init in model.graph.initializer if _RESIZE_PREFIX in init.name}
     keep_float = [node.name for node in model.graph.node if resize.intersection(node.input)]
+    for scope in float_scopes:
+        scoped = [node.name for node in model.graph.node if node.name.startswith(scope)]
+        if not scoped:
+            raise ExportError(f"no node of {path.name} lies under {scope!r}, which int8 keeps float")
+        keep_float += scoped
     quantized = path.with_name(f"{path.stem}.int8.onnx")
     # uint8 activations with int8 weights: ONNX Runtime's fast x86 kernels; int8 activations gave the
     # same error here and ran slower. Weights in 7 bits (reduce_range): x86 CPUs without VNNI
