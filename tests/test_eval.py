@@ -13,6 +13,7 @@ import pytest
 from mlflow import MlflowClient
 
 from doorpass.cli import main
+from doorpass.seeding import EVALUATION_SEED_DEFAULT
 from doorpass.services.evaluator.records import scored_tag
 from doorpass.tracking import COLLECTION_SEEDS_TAG, LAST_STEP_TAG
 from train_support import STATE_TINY, VISUAL_TINY, run_cli, sets, summary_of, write_store
@@ -42,11 +43,11 @@ def test_every_checkpoint_is_scored_at_its_training_step(ray_session, tiny_run, 
     run_id, tracking_uri, _ = tiny_run
     code, out, err = _eval(
         capsys, tracking_uri, "--run", run_id, "--checkpoint", "all", "--episodes", "2", "--workers", "2",
-        "--seed", "77", "--videos", *SHORT,
-    )  # fmt: skip
+        "--videos", *SHORT,
+    )  # fmt: skip  (the default seed: the series that picks the run's best checkpoint)
     assert code == 0, err
     summary = json.loads(out.strip().splitlines()[-1])
-    assert summary["episodes"] == 4 and summary["run_id"] == run_id and summary["seed"] == 77
+    assert summary["episodes"] == 4 and summary["run_id"] == run_id and summary["seed"] == EVALUATION_SEED_DEFAULT
     assert [c["step"] for c in summary["checkpoints"]] == [2, 4]
     assert "eval step 4 nominal: 2/2 episodes" in err  # the progress line
     client = MlflowClient(tracking_uri)
@@ -59,7 +60,7 @@ def test_every_checkpoint_is_scored_at_its_training_step(ray_session, tiny_run, 
     assert run.data.tags["doorpass.eval.best_step"] in ("2", "4")
     for step in (2, 4):
         record = json.loads(run.data.tags[scored_tag("nominal", step)])
-        assert record["status"] == "done" and record["seed"] == 77 and record["episodes"] == 2
+        assert record["status"] == "done" and record["seed"] == EVALUATION_SEED_DEFAULT and record["episodes"] == 2
         files = {f.path for f in client.list_artifacts(run_id, f"eval/step_{step:08d}/nominal")}
         assert f"eval/step_{step:08d}/nominal/outcomes.json" in files
         # a 2 s episode cannot pass the door: the failure's video is logged, no success's
@@ -70,11 +71,20 @@ def test_every_checkpoint_is_scored_at_its_training_step(ray_session, tiny_run, 
     outcomes = json.loads(open(local).read())
     assert [e["index"] for e in outcomes["episodes"]] == [0, 1]
     assert all(e["failure"] == "timeout" and len(e["chunk_seconds"]) >= 2 for e in outcomes["episodes"])
-    # now that checkpoints were scored, --checkpoint best names one
+    # now that checkpoints were scored, --checkpoint best names one; scored on held-out scenes (another
+    # seed), it is a series of its own: the protocol's records and the best stay as they were
+    best_step = int(run.data.tags["doorpass.eval.best_step"])
     code, out, err = _eval(capsys, tracking_uri, "--run", run_id, "--checkpoint", "best", "--episodes", "1",
                            "--seed", "79", *SHORT)  # fmt: skip
     assert code == 0, err
-    assert json.loads(out.strip().splitlines()[-1])["checkpoints"][0]["step"] == int(run.data.tags["doorpass.eval.best_step"])
+    assert json.loads(out.strip().splitlines()[-1])["checkpoints"][0]["step"] == best_step
+    after = client.get_run(run_id)
+    assert [m.step for m in client.get_metric_history(run_id, "eval/nominal/seed_79/success_rate")] == [best_step]
+    assert sorted(m.step for m in client.get_metric_history(run_id, "eval/nominal/success_rate")) == [2, 4]
+    assert json.loads(after.data.tags[scored_tag("nominal/seed_79", best_step)])["seed"] == 79
+    assert json.loads(after.data.tags[scored_tag("nominal", best_step)])["seed"] == EVALUATION_SEED_DEFAULT
+    assert after.data.metrics["best_success_rate"] == run.data.metrics["best_success_rate"]
+    assert after.data.tags["doorpass.eval.best_step"] == str(best_step)
 
 
 def test_evaluation_seeds_must_differ_from_the_training_datas(ray_session, tiny_run, capsys):
@@ -99,12 +109,13 @@ def test_a_denoising_steps_sweep_is_logged_apart_with_its_table_and_plot(ray_ses
     assert [c["denoise_steps"] for c in summary["checkpoints"]] == [3, 1]
     client = MlflowClient(tracking_uri)
     for steps in (3, 1):
-        history = client.get_metric_history(run_id, f"eval/nominal/ddim_{steps}/success_rate")
+        history = client.get_metric_history(run_id, f"eval/nominal/ddim_{steps}/seed_78/success_rate")
         assert [m.step for m in history] == [4]
-    files = {f.path for f in client.list_artifacts(run_id, "eval/step_00000004/nominal")}
-    assert {"eval/step_00000004/nominal/denoise_sweep.json", "eval/step_00000004/nominal/denoise_sweep.png"} <= files
+    folder = "eval/step_00000004/nominal/seed_78"
+    files = {f.path for f in client.list_artifacts(run_id, folder)}
+    assert {f"{folder}/denoise_sweep.json", f"{folder}/denoise_sweep.png"} <= files
     local = mlflow.artifacts.download_artifacts(
-        run_id=run_id, artifact_path="eval/step_00000004/nominal/denoise_sweep.json", tracking_uri=tracking_uri
+        run_id=run_id, artifact_path=f"{folder}/denoise_sweep.json", tracking_uri=tracking_uri
     )
     table = json.loads(open(local).read())
     assert table["columns"][0] == "denoise_steps" and [row[0] for row in table["data"]] == [1, 3]

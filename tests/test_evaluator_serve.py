@@ -22,6 +22,8 @@ from doorpass.tracking import LAST_STEP_TAG, experiment_id
 from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
 
 SERVE = ["evaluator", "serve", "--episodes", "1", "--workers", "1", "--seed", "77", "--set", "episode.time_limit=1.0"]
+KEY = "nominal/seed_77"
+"""The records of the service's evaluations: seed 77 is not the default, so its own series."""
 
 
 def _serve(tracking_uri: str, cwd: Path, *extra: str) -> subprocess.Popen:
@@ -32,7 +34,7 @@ def _serve(tracking_uri: str, cwd: Path, *extra: str) -> subprocess.Popen:
 
 def _records(client: MlflowClient, run_id: str, steps: list[int]) -> dict[int, dict | None]:
     tags = client.get_run(run_id).data.tags
-    return {s: json.loads(tags[scored_tag("nominal", s)]) if scored_tag("nominal", s) in tags else None
+    return {s: json.loads(tags[scored_tag(KEY, s)]) if scored_tag(KEY, s) in tags else None
             for s in steps}  # fmt: skip
 
 
@@ -71,11 +73,11 @@ def test_serve_scores_each_new_checkpoint_once_across_restarts_and_records_what_
     error = _records(client, broken, [2])[2]
     assert error["status"] == "error" and "not readable JSON" in error["error"]
     for name in ("success_rate", "chunk_latency_p50_ms"):
-        assert sorted(m.step for m in client.get_metric_history(run_id, f"eval/nominal/{name}")) == [2, 4, 6]
+        assert sorted(m.step for m in client.get_metric_history(run_id, f"eval/{KEY}/{name}")) == [2, 4, 6]
     # a restart finds nothing left to score (errors are not retried blindly), and scores nothing twice
     again = _summary(_serve(tracking_uri, tmp_path, "--once"))
     assert again["scored"] == 0 and again["errors"] == 0
-    assert len(client.get_metric_history(run_id, "eval/nominal/success_rate")) == 3
+    assert len(client.get_metric_history(run_id, f"eval/{KEY}/success_rate")) == 3
 
 
 def _damaged_run(tracking_uri: str, folder: Path) -> str:
@@ -112,5 +114,5 @@ def test_sigterm_stops_between_episodes_and_releases_the_checkpoint_unscored(tmp
             server.kill()
     assert summary["released"] == 1 and summary["scored"] == 0
     assert _records(client, run_id, [2])[2] is None  # released: the next evaluator scores it
-    assert client.get_metric_history(run_id, "eval/nominal/success_rate") == []
+    assert client.get_metric_history(run_id, f"eval/{KEY}/success_rate") == []
     assert _summary(_serve(tracking_uri, tmp_path, "--once"))["scored"] == 1

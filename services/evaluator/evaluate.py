@@ -49,7 +49,7 @@ class EpisodePlan:
     @property
     def key(self) -> str:
         """What names this evaluation's records (:func:`.records.evaluation_key`)."""
-        return evaluation_key(self.preset, self.scenario, self.denoise_steps)
+        return evaluation_key(self.preset, self.scenario, self.denoise_steps, self.seed)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                         result = figures(outcomes)
                     rows.append({"checkpoint": checkpoint.label, "step": checkpoint.step, "denoise_steps": plan.denoise_steps, **result})
                 if len(plans) > 1 and recorder is not None and checkpoint.step is not None:
-                    recorder.record_sweep(checkpoint.step, evaluation_key(args.preset, args.scenario, None), rows)
+                    recorder.record_sweep(checkpoint.step, evaluation_key(args.preset, args.scenario, None, args.seed), rows)
                 results.extend(rows)
     return _summary(results, plans[0], run_id, args.model, tracking_uri, time.perf_counter() - started)
 

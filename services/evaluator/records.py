@@ -2,8 +2,10 @@
 
 Per (checkpoint, evaluation), on the training run at the checkpoint's training step, where the
 evaluation's key (:func:`evaluation_key`) is its scenario (``nominal``), prefixed by a sim preset
-other than ``paper`` (``wide-nominal``) and followed by overridden denoising steps
-(``nominal/ddim_10``):
+other than ``paper`` (``wide-nominal``), followed by overridden denoising steps
+(``nominal/ddim_10``) and by an evaluation seed other than the default (``nominal/seed_271828``):
+each seed's scenes are a series of their own, so a held-out evaluation never overwrites, or mixes
+with, the evaluations that chose the checkpoint:
 
 * metrics ``eval/<key>/<name>``: ``success_rate``, ``handle_turned_rate``, ``unlatched_rate``,
   ``mean_max_door_angle`` (rad), ``mean_time_to_pass_s`` (successes only), ``breaking_collisions``,
@@ -12,8 +14,9 @@ other than ``paper`` (``wide-nominal``) and followed by overridden denoising ste
   with videos, ``success.mp4`` and ``failure.mp4``;
 * the tag :func:`scored_tag` holding a JSON record ``{"status": "done" | "error" | "claimed", ...}``:
   what has been scored lives in MLflow, so any evaluator, anywhere, sees it;
-* over the ``paper`` preset's ``nominal`` scenario at the checkpoint's own denoising steps: metrics
-  ``best_success_rate`` and ``best_success_step`` and the tag ``doorpass.eval.best_step``.
+* over the ``paper`` preset's ``nominal`` scenario at the checkpoint's own denoising steps and the
+  default seed (the evaluator service's protocol): metrics ``best_success_rate`` and
+  ``best_success_step`` and the tag ``doorpass.eval.best_step``.
 """
 
 from __future__ import annotations
@@ -29,17 +32,21 @@ from typing import Any
 
 import numpy as np
 
+from doorpass.seeding import EVALUATION_SEED_DEFAULT
 from doorpass.services.evaluator.sources import BEST_STEP_TAG
 from doorpass.tracking import TrackingError, client, first_line
 
 PRIMARY = "nominal"
-"""The evaluation key whose success rate picks a run's best checkpoint (paper preset, nominal)."""
+"""The evaluation key whose success rate picks a run's best checkpoint (paper preset, nominal,
+the default seed)."""
 
 
-def evaluation_key(preset: str, scenario: str, denoise_steps: int | None) -> str:
-    """``nominal``, ``wide-nominal``, ``nominal/ddim_10``: what names an evaluation's records."""
+def evaluation_key(preset: str, scenario: str, denoise_steps: int | None, seed: int) -> str:
+    """``nominal``, ``wide-nominal``, ``nominal/ddim_10``, ``nominal/seed_271828``: what names an
+    evaluation's records (the seed only when it is not :data:`EVALUATION_SEED_DEFAULT`)."""
     key = scenario if preset == "paper" else f"{preset}-{scenario}"
-    return key + (f"/ddim_{denoise_steps}" if denoise_steps else "")
+    key += f"/ddim_{denoise_steps}" if denoise_steps else ""
+    return key + (f"/seed_{seed}" if seed != EVALUATION_SEED_DEFAULT else "")
 
 
 def scored_tag(key: str, step: int) -> str:

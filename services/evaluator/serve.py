@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for signum in (signal.SIGTERM, signal.SIGINT):  # after Ray's start: its own handler aborts
             signal.signal(signum, lambda *_: stop.set())
         while not stop.is_set():
-            for run_id, step, scenario in waiting(tracking_uri, experiment, args.preset, args.scenarios):
+            for run_id, step, scenario in waiting(tracking_uri, experiment, args.preset, args.scenarios, args.seed):
                 if stop.is_set():
                     break
                 plan = EpisodePlan(
@@ -86,9 +86,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def waiting(tracking_uri: str, experiment: str, preset: str, scenarios: list[str]) -> Iterator[tuple[str, int, str]]:
-    """(run id, step, scenario) of every complete checkpoint in ``experiment`` not yet scored (or
-    whose claim expired), oldest run and step first."""
+def waiting(
+    tracking_uri: str, experiment: str, preset: str, scenarios: list[str], seed: int
+) -> Iterator[tuple[str, int, str]]:
+    """(run id, step, scenario) of every complete checkpoint in ``experiment`` not yet scored on
+    ``seed`` (or whose claim expired), oldest run and step first."""
     mlflow_client = client(tracking_uri)
     try:
         found = mlflow_client.get_experiment_by_name(experiment)
@@ -99,7 +101,7 @@ def waiting(tracking_uri: str, experiment: str, preset: str, scenarios: list[str
     for run in runs:
         for step in complete_steps(tracking_uri, run):
             for scenario in scenarios:
-                text = run.data.tags.get(scored_tag(evaluation_key(preset, scenario, None), step))
+                text = run.data.tags.get(scored_tag(evaluation_key(preset, scenario, None, seed), step))
                 if text is None or _claim_expired(json.loads(text), now):
                     yield run.info.run_id, step, scenario
 
