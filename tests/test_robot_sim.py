@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 import time
@@ -104,21 +105,29 @@ class _LateFirstRequest:
         return getattr(self.link, name)
 
 
-def test_a_request_the_gateway_refused_as_stale_is_sent_again_and_the_episode_is_unchanged(served):
+@contextlib.contextmanager
+def _robot_parts(served):
+    """An open link to the served gateway, the served model's predictor and an environment that
+    renders what it reads; closed afterwards."""
     model, gateway = served
     link = RobotLink(ROBOT, SessionConfig(connect=(endpoint(gateway.port),)))
     link.open(wait_s=30)
     predictor = load_predictor(model)
     env = DoorPassEnv("paper", "nominal", tuple(SIM), cameras=tuple(predictor.config.cameras))
     try:
+        yield link, predictor, env
+    finally:
+        env.close()
+        link.close()
+
+
+def test_a_request_the_gateway_refused_as_stale_is_sent_again_and_the_episode_is_unchanged(served):
+    with _robot_parts(served) as (link, predictor, env):
         late = _LateFirstRequest(link)
         outcome = SimRobot(late, env, wait_s=30).run_episode(SEED, 0, realtime=False).to_json()
         stale_refusals = link.status()["rejected"]["stale"]
         adapter = PolicyAdapter(predictor, env.action_space.low, env.action_space.high)
         reference = run_policy_episode(env, adapter, SEED, 0).to_json()
-    finally:
-        env.close()
-        link.close()
     assert late.delayed == 1 and stale_refusals >= 1
     keys = [k for k in reference if k != "chunk_seconds"]
     assert {k: outcome[k] for k in keys} == {k: reference[k] for k in keys}
@@ -149,19 +158,11 @@ class _OdometryFault:
 
 
 def test_a_request_the_codec_refuses_ends_the_run_naming_the_value_not_after_the_wait(served):
-    model, gateway = served
-    link = RobotLink(ROBOT, SessionConfig(connect=(endpoint(gateway.port),)))
-    link.open(wait_s=30)
-    predictor = load_predictor(model)
-    env = DoorPassEnv("paper", "nominal", tuple(SIM), cameras=tuple(predictor.config.cameras))
-    try:
+    with _robot_parts(served) as (link, _, env):
         robot = SimRobot(link, _OdometryFault(env), wait_s=120)
         with pytest.raises(RobotLinkError) as refused:
             robot.run_episode(SEED, 0, realtime=False)
         out_of_range = link.status()["rejected"]["out_of_range"]
-    finally:
-        env.close()
-        link.close()
     assert "(out_of_range)" in str(refused.value) and "odom_yaw" in str(refused.value)
     assert "sending it again cannot help" in str(refused.value)
     assert out_of_range >= 1
