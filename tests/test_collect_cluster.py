@@ -226,7 +226,7 @@ def test_the_evaluator_service_runs_as_a_ray_job_on_the_cluster(cluster, tmp_pat
     logs = doorpass("jobs", "logs", job_id, "--address", cluster.dashboard).stdout
     assert status == "SUCCEEDED", logs[-3000:]
     assert json.loads([line for line in logs.splitlines() if line.startswith("{")][-1])["scored"] == 1
-    history = MlflowClient(tracking_uri).get_metric_history(run_id, "eval/nominal/episodes")
+    history = MlflowClient(tracking_uri).get_metric_history(run_id, "eval/nominal/seed_9/episodes")
     assert [(m.step, m.value) for m in history] == [(2, 2.0)]
 
 
@@ -260,5 +260,5 @@ def test_a_two_worker_training_run_and_an_evaluation_each_use_both_nodes(cluster
     scored = last_json(run.stdout)
     assert scored["episodes"] == 2 and [c["step"] for c in scored["checkpoints"]] == [2]
     assert len(worker_nodes(cluster, "EvaluationWorker")) == 2
-    history = MlflowClient(tracking[1]).get_metric_history(trained["run_id"], "eval/nominal/episodes")
+    history = MlflowClient(tracking[1]).get_metric_history(trained["run_id"], "eval/nominal/seed_23/episodes")
     assert [(m.step, m.value) for m in history] == [(2, 2.0)]

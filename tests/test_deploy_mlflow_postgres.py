@@ -222,7 +222,7 @@ def test_a_run_its_evaluation_and_its_promotion_live_on_the_team_server(ray_sess
     code = main(["eval", "--run", run_id, "--episodes", "1", "--seed", "82", *SHORT, "--tracking-uri", url, "--json"])
     out, err = capsys.readouterr()
     assert code == 0, err
-    history = rest(url, "/api/2.0/mlflow/metrics/get-history", run_id=run_id, metric_key="eval/nominal/episodes")
+    history = rest(url, "/api/2.0/mlflow/metrics/get-history", run_id=run_id, metric_key="eval/nominal/seed_82/episodes")
     assert [(m["step"], m["value"]) for m in history["metrics"]] == [(2, 1.0)]
 
     code = main(["promote", "--run", run_id, "--name", "door", "--min-success", "0", "--episodes", "1",
