@@ -60,7 +60,8 @@ _FLOAT_HEAD_SCOPE = "/head/"
 """Scope of the U-Net's output head (its last block and the 1x1 convolution to actions) in the
 denoiser graph's node names; it stays float in int8. Quantized, each denoising step's prediction
 leaves it rounded to the head's 8-bit output grid: a trained ``state`` policy that passed 20 of 20
-held-out scenes in fp32 passed 4 of 20 with its head quantized (``docs/runtime.md``)."""
+held-out scenes in fp32 passed 4 of 20 quantized on every layer, 18 of 20 with the head float
+(``docs/runtime.md``)."""
 
 
 class ExportError(DeploymentError):
