@@ -90,6 +90,14 @@ def test_shared_encoder_act_and_state_differ_from_paper_where_they_should_and_no
     }  # fmt: skip
     state = resolve_policy_config(load_train_config("state"))
     assert state.cameras == () and state.use_privileged
+    act_state = load_train_config("act-state")
+    assert _differences(act_state, load_train_config("state")) == {  # ACT's lr scaled to batch 64
+        "policy": ("act-state", "state"), "optimizer.lr": (1.0e-4, 3.0e-4),
+        "optimizer.weight_decay": (1.0e-4, 1.0e-6), "ema.enabled": (False, True),
+    }  # fmt: skip
+    act_state_policy = resolve_policy_config(act_state)
+    assert isinstance(act_state_policy, ACTConfig)
+    assert act_state_policy.cameras == () and act_state_policy.use_privileged
 
 
 def test_overrides_reach_the_policy_and_unknown_keys_are_refused():
@@ -103,7 +111,7 @@ def test_overrides_reach_the_policy_and_unknown_keys_are_refused():
         load_train_config("paper", ["steps=0"])
 
 
-@pytest.mark.parametrize("name", ["cpu-small", "state", "act"])
+@pytest.mark.parametrize("name", ["cpu-small", "state", "act", "act-state"])
 def test_small_presets_build_and_count_their_parameters(name):
     rng = np.random.default_rng(0)
     stats = {key: FeatureStats.from_array(rng.normal(size=(8, dim))) for key, dim in (("state", 20), ("action", 17))}

@@ -1,13 +1,18 @@
 """Typed configuration of the simulated world; defaults are the paper's values (preset ``paper``).
 
-Presets live in ``configs/sim/<name>.yaml`` (``paper`` = the empty overlay, ``wide``, ``none``).
-Ranges are ``(low, high)`` pairs drawn uniformly from the scene seed when their switch is on.
+Presets live in ``configs/sim/<name>.yaml`` (``paper`` = the empty overlay, ``wide``, ``none``,
+``closer``). Ranges are ``(low, high)`` pairs drawn uniformly from the scene seed when their switch
+is on.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import typing
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
+
+from doorpass.errors import ConfigError
 
 Range = tuple[float, float]
 ColorRange = tuple[Range, Range, Range]
@@ -83,6 +88,63 @@ class DoorConfig:
     """Door angle (rad) below which the latch engages again once the lever is up."""
     handle_turned_angle: float = 0.3
     """Lever press (rad, magnitude) counted as 'handle turned' in stage progress."""
+
+
+@dataclass
+class CloserConfig:
+    """The door's closer (docs/simulation.md).
+
+    ``spring_hinge`` is the paper's door: the hinge spring and latch valve of :class:`DoorConfig`.
+    ``en1154`` fits each scene's door with an overhead closer of an EN 1154 power size
+    (:mod:`doorpass.sim.closer`), drawn from the scene seed; the hinge then has no spring and its
+    damping is the closer's, so the scene's ``hinge_stiffness`` and ``hinge_damping`` are 0.
+    """
+
+    kind: Literal["spring_hinge", "en1154"] = "spring_hinge"
+    sizes: tuple[int, int] = (2, 4)
+    """EN 1154 power sizes drawn, inclusive."""
+    efficiency_max: float = 0.8
+    """Efficiency is drawn between the size's least and this."""
+    strength: Range = (0.0, 1.0)
+    """Closing moment at 4 degrees: 0 = the size's least, 1 = the most its opening-moment limit allows."""
+    moment_90_fraction: Range = (0.4, 0.6)
+    """Closing moment at 92 degrees over that at 4 degrees (never under the size's least)."""
+    sweep_speed: Range = (0.25, 0.4)
+    """Closing speed the sweep valve allows at the latch-zone boundary, rad/s."""
+    latch_speed: Range = (0.1, 0.2)
+    """Closing speed the latch valve allows in the middle of the latch zone, rad/s."""
+    latch_zone: float = 0.26
+    """Angle below which the latch valve acts, rad (15 degrees)."""
+    opening_damping: float = 1.0
+    """Opening damping through the check valve, N·m·s/rad."""
+    back_check_angle: float | None = 1.31
+    """Angle past which opening is damped by the back-check, rad (75 degrees); None: none."""
+    back_check_damping: float = 40.0
+    """N·m·s/rad."""
+
+    def __post_init__(self) -> None:
+        from doorpass.sim.closer import EN1154_POWER_SIZES  # the table lives beside the model
+
+        _check_range("closer.sizes", self.sizes)
+        low, high = self.sizes
+        if low not in EN1154_POWER_SIZES or high not in EN1154_POWER_SIZES:
+            known = f"{min(EN1154_POWER_SIZES)} .. {max(EN1154_POWER_SIZES)}"
+            raise ConfigError(f"config key 'closer.sizes': EN 1154 defines power sizes {known}, got {list(self.sizes)}")
+        weakest = max(EN1154_POWER_SIZES[size].efficiency for size in range(low, high + 1))
+        if not weakest <= self.efficiency_max < 1.0:
+            raise ConfigError(
+                f"config key 'closer.efficiency_max': {self.efficiency_max:g} must be at least {weakest:g} "
+                f"(the least efficiency EN 1154 allows sizes {low} .. {high}) and below 1"
+            )
+        for name in ("strength", "moment_90_fraction"):
+            lo, hi = getattr(self, name)
+            if lo < 0.0 or hi > 1.0:
+                raise ConfigError(f"config key 'closer.{name}': must lie within 0 .. 1, got {[lo, hi]}")
+        for name, values in (
+            ("sweep_speed", self.sweep_speed), ("latch_speed", self.latch_speed), ("latch_zone", (self.latch_zone,))
+        ):  # fmt: skip
+            if min(values) <= 0.0:
+                raise ConfigError(f"config key 'closer.{name}': must be positive, got {getattr(self, name)}")
 
 
 @dataclass
@@ -174,6 +236,7 @@ class SimConfig:
     images: ImageConfig = field(default_factory=ImageConfig)
     start: StartPoseConfig = field(default_factory=StartPoseConfig)
     door: DoorConfig = field(default_factory=DoorConfig)
+    closer: CloserConfig = field(default_factory=CloserConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
@@ -186,4 +249,27 @@ def load_sim_config(preset: str = "paper", overrides: tuple[str, ...] | list[str
     """The :class:`SimConfig` of preset ``configs/sim/<preset>.yaml`` with ``key.sub=value`` overrides."""
     from doorpass.config import load_preset
 
-    return load_preset(SimConfig, "sim", preset, overrides)
+    config = load_preset(SimConfig, "sim", preset, overrides)
+    check_ranges(config)
+    return config
+
+
+def check_ranges(config: Any, where: str = "") -> None:
+    """Raise :class:`ConfigError` naming the key of any ``(low, high)`` range whose low end exceeds
+    its high end, anywhere in the dataclass ``config``."""
+    hints = typing.get_type_hints(type(config))
+    for item in dataclasses.fields(config):
+        value, key = getattr(config, item.name), f"{where}{item.name}"
+        if dataclasses.is_dataclass(value):
+            check_ranges(value, f"{key}.")
+        elif hints[item.name] in (Range, tuple[int, int]):
+            _check_range(key, value)
+        elif hints[item.name] == ColorRange:
+            for channel, pair in zip(("hue", "saturation", "value"), value):
+                _check_range(f"{key} ({channel})", pair)
+
+
+def _check_range(key: str, pair: tuple[float, float]) -> None:
+    low, high = pair
+    if low > high:
+        raise ConfigError(f"config key '{key}': the low end {low:g} exceeds the high end {high:g}")

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from doorpass.config import config_to_dict
+from doorpass.sim.closer import Closer, draw_closer
 from doorpass.sim.config import SCENARIOS, ColorRange, LightingRandomization, Range, SimConfig
 
 RGB = tuple[float, float, float]
@@ -56,9 +57,9 @@ class Scene:
     door_mass: float
     """kg."""
     hinge_damping: float
-    """N·m·s/rad."""
+    """N·m·s/rad (0 with a closer: its valves damp the hinge)."""
     hinge_stiffness: float
-    """N·m/rad."""
+    """N·m/rad (0 with a closer: no hinge spring)."""
     hinge_frictionloss: float
     """N·m."""
     door_rgb: RGB
@@ -72,10 +73,16 @@ class Scene:
     """Headlight ambient intensity, 0 .. 1."""
     push: Push | None
     """The ``disturbance`` scenario's push; None in the other scenarios."""
+    closer: Closer | None
+    """The door's EN 1154 closer; None for the spring hinge (``closer.kind``)."""
 
     def to_json(self) -> dict[str, Any]:
-        """JSON-ready dict (lists for tuples), as kept in ``EpisodeMeta.scene``."""
-        return config_to_dict(self)
+        """JSON-ready dict (lists for tuples), as kept in ``EpisodeMeta.scene``; ``closer`` only
+        where the door has one, so spring-hinge scenes read as they always have."""
+        data = config_to_dict(self)
+        if self.closer is None:
+            del data["closer"]
+        return data
 
 
 def draw_scene(config: SimConfig, seed: int, scenario: str = "nominal") -> Scene:
@@ -141,6 +148,11 @@ def draw_scene(config: SimConfig, seed: int, scenario: str = "nominal") -> Scene
     if scenario == "disturbance":
         push = Push(push_time, push_force, config.disturbance.duration, config.disturbance.min_door_angle)
 
+    closer = None  # drawn last, and only for closers: spring-hinge scenes draw what they always drew
+    if config.closer.kind == "en1154":
+        closer = draw_closer(rng, config.closer)
+        hinge_damping = hinge_stiffness = 0.0
+
     return Scene(
         seed=int(seed),
         scenario=scenario,
@@ -160,6 +172,7 @@ def draw_scene(config: SimConfig, seed: int, scenario: str = "nominal") -> Scene
         lights=lights,
         ambient=ambient,
         push=push,
+        closer=closer,
     )
 
 
