@@ -75,7 +75,7 @@ class EpisodeRunner:
         for step in range(1, world.limit_steps + 1):
             states.append(world.state())
             privileged.append(world.privileged())
-            times.append(world.time)
+            times.append(world.stamp())
             if render:
                 for camera in CAMERAS:
                     images[camera].append(world.render(camera))

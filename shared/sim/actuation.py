@@ -83,10 +83,17 @@ class Actuation:
         self.command = Command(joints=self.targets.copy(), grippers=np.zeros(2))
 
     def apply(self, action: np.ndarray) -> np.ndarray:
-        """Hold ``action`` (17,) for the next control period; returns it as clamped.
+        """Hold ``action`` (17,) for the next control period; returns it as clamped (:meth:`clamp`)."""
+        clamped = self.clamp(action)
+        self.command.base_v = float(clamped[_BASE_V])
+        self.command.base_omega = float(clamped[_BASE_OMEGA])
+        self.command.joints = clamped[_JOINT_SLOTS]
+        self.command.grippers = clamped[_GRIPPER_SLOTS]
+        return clamped
 
-        A wrong shape or NaN raises ``ValueError``; values outside :meth:`action_limits` are clamped.
-        """
+    def clamp(self, action: np.ndarray) -> np.ndarray:
+        """``action`` (17,) as float64 within :meth:`action_limits`; a wrong shape or NaN raises
+        ``ValueError``."""
         try:
             action = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
@@ -97,12 +104,7 @@ class Actuation:
             bad = [ACTION_NAMES[i] for i in np.flatnonzero(~np.isfinite(action))]
             raise ValueError(f"action has non-finite entries: {', '.join(bad)}")
         low, high = self.action_limits()
-        clamped = np.clip(action, low, high)
-        self.command.base_v = float(clamped[_BASE_V])
-        self.command.base_omega = float(clamped[_BASE_OMEGA])
-        self.command.joints = clamped[_JOINT_SLOTS]
-        self.command.grippers = clamped[_GRIPPER_SLOTS]
-        return clamped
+        return np.clip(action, low, high)
 
     def action_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """(low, high), each (17,) in ``ACTION_NAMES`` order."""

@@ -148,6 +148,56 @@ class CloserConfig:
 
 
 @dataclass
+class SensorConfig:
+    """Sensor and timing imperfections, for transfer to a real robot (docs/simulation.md).
+
+    Off (``enabled: false``) in every preset so far; on, each episode draws its odometry errors,
+    camera exposures and blurs from the scene seed, and each control step its noise from a
+    generator seeded by the scene seed. A magnitude of 0 turns that one imperfection off.
+    """
+
+    enabled: bool = False
+    odometry_scale_error: float = 0.01
+    """Half width of the per-episode scale error of the odometry's distance, fraction."""
+    odometry_yaw_drift: float = 0.002
+    """Half width of the per-episode heading drift of the odometry, rad/s."""
+    odometry_noise: float = 0.002
+    """Standard deviation of the odometry's position reading, m (its heading: this, in rad)."""
+    velocity_noise: float = 0.01
+    """Standard deviation of the measured base speed (m/s) and turning rate (rad/s)."""
+    joint_noise: float = 0.0005
+    """Standard deviation of the encoders of the arm joints (rad) and the lift (m)."""
+    gripper_noise: float = 0.01
+    """Standard deviation of the finger closure reading, fraction of the travel."""
+    exposure: Range = (0.75, 1.25)
+    """Per-episode, per-camera gain on the image's brightness."""
+    pixel_noise: float = 3.0
+    """Standard deviation of each pixel's noise per frame, in 0 .. 255 units."""
+    blur: Range = (0.0, 1.0)
+    """Per-episode, per-camera Gaussian blur, its standard deviation in pixels (0: sharp)."""
+    action_delay: int = 1
+    """Control periods between a command and its execution."""
+    timestamp_jitter: float = 0.005
+    """Standard deviation of an observation's timestamp around the simulation time, s (clipped
+    to a quarter of the control period, so timestamps keep their order)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "odometry_scale_error", "odometry_yaw_drift", "odometry_noise", "velocity_noise", "joint_noise",
+            "gripper_noise", "pixel_noise", "timestamp_jitter", "action_delay",
+        ):  # fmt: skip
+            if getattr(self, name) < 0:
+                raise ConfigError(f"config key 'sensors.{name}': must not be negative, got {getattr(self, name)}")
+        _check_range("sensors.exposure", self.exposure)
+        _check_range("sensors.blur", self.blur)
+        if self.exposure[0] <= 0.0 or self.blur[0] < 0.0:
+            raise ConfigError(
+                f"config key 'sensors': exposure must be positive and blur not negative, got {list(self.exposure)}, "
+                f"{list(self.blur)}"
+            )
+
+
+@dataclass
 class LightingRandomization:
     enabled: bool = True
     count: tuple[int, int] = (1, 3)
@@ -241,6 +291,7 @@ class SimConfig:
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     actions: ActionLimits = field(default_factory=ActionLimits)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
     shadows: bool = False
     """One shadow-casting light (slower rendering); off by default."""
 

@@ -17,6 +17,7 @@ import numpy as np
 from doorpass.config import config_to_dict
 from doorpass.sim.closer import Closer, draw_closer
 from doorpass.sim.config import SCENARIOS, ColorRange, LightingRandomization, Range, SimConfig
+from doorpass.sim.sensors import SensorErrors, draw_sensor_errors
 
 RGB = tuple[float, float, float]
 
@@ -75,13 +76,16 @@ class Scene:
     """The ``disturbance`` scenario's push; None in the other scenarios."""
     closer: Closer | None
     """The door's EN 1154 closer; None for the spring hinge (``closer.kind``)."""
+    sensors: SensorErrors | None
+    """This episode's sensor errors; None with perfect sensors (``sensors.enabled``)."""
 
     def to_json(self) -> dict[str, Any]:
-        """JSON-ready dict (lists for tuples), as kept in ``EpisodeMeta.scene``; ``closer`` only
-        where the door has one, so spring-hinge scenes read as they always have."""
+        """JSON-ready dict (lists for tuples), as kept in ``EpisodeMeta.scene``; ``closer`` and
+        ``sensors`` only where the scene has them, so the paper's scenes read as they always have."""
         data = config_to_dict(self)
-        if self.closer is None:
-            del data["closer"]
+        for extra in ("closer", "sensors"):
+            if data[extra] is None:
+                del data[extra]
         return data
 
 
@@ -148,10 +152,12 @@ def draw_scene(config: SimConfig, seed: int, scenario: str = "nominal") -> Scene
     if scenario == "disturbance":
         push = Push(push_time, push_force, config.disturbance.duration, config.disturbance.min_door_angle)
 
-    closer = None  # drawn last, and only for closers: spring-hinge scenes draw what they always drew
+    # drawn last, each only where it is on, so the paper's scenes draw what they always drew
+    closer = None
     if config.closer.kind == "en1154":
         closer = draw_closer(rng, config.closer)
         hinge_damping = hinge_stiffness = 0.0
+    sensors = draw_sensor_errors(rng, config.sensors) if config.sensors.enabled else None
 
     return Scene(
         seed=int(seed),
@@ -173,6 +179,7 @@ def draw_scene(config: SimConfig, seed: int, scenario: str = "nominal") -> Scene
         ambient=ambient,
         push=push,
         closer=closer,
+        sensors=sensors,
     )
 
 

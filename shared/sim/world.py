@@ -3,9 +3,10 @@
 ``DoorWorld`` owns one ``MjModel`` / ``MjData`` and composes the parts that act on them, each in
 its own module: the robot's actuation (:mod:`doorpass.sim.actuation`), the door's mechanism
 (:mod:`doorpass.sim.door_mechanism`), contact accounting (:mod:`doorpass.sim.contacts`), the
-stability check (:mod:`doorpass.sim.stability`), the scene's look (:mod:`doorpass.sim.appearance`)
-and the cameras (:mod:`doorpass.sim.rendering`). The world itself resets episodes, runs the
-substeps in order and reads the robot's state out.
+stability check (:mod:`doorpass.sim.stability`), the scene's look (:mod:`doorpass.sim.appearance`),
+the cameras (:mod:`doorpass.sim.rendering`) and what the robot's sensors make of it all
+(:mod:`doorpass.sim.sensors`). The world itself resets episodes, runs the substeps in order and
+reads the robot's state out.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from doorpass.sim.door_mjcf import WALL_THICKNESS
 from doorpass.sim.robot_mjcf import CHASSIS_HALF, FINGER_TRAVEL
 from doorpass.sim.scene import Scene
 from doorpass.sim.scene_mjcf import scene_xml
+from doorpass.sim.sensors import Sensors
 from doorpass.sim.stability import check_stable
 from doorpass.sim.stats import StageProgress, WorldStats
 
@@ -69,6 +71,7 @@ class DoorWorld:
         self.contacts = ContactAccount(m, config.episode.breaking_force)
         self.appearance = Appearance(m)
         self.cameras = Cameras(m, config.images)
+        self.sensors = Sensors(config.sensors, self.control_dt)
         self.scene: Scene | None = None
         self.progress = StageProgress()
         self.stats = WorldStats()
@@ -90,6 +93,7 @@ class DoorWorld:
         d.qpos[self.actuation.finger_qpos.ravel()] = FINGER_TRAVEL
         self.door.shut_and_latch(d)
         self.actuation.reset(d)
+        self.sensors.reset(scene.seed, scene.sensors, self.actuation.hold_action())
         self._start_pose = np.array([scene.start_x, scene.start_y, scene.start_yaw])
         self.progress = StageProgress()
         self.stats = WorldStats()
@@ -107,8 +111,11 @@ class DoorWorld:
         ``action`` is (17,) in ``ACTION_NAMES`` order: base (v m/s, omega rad/s), lift target (m),
         left arm targets (rad), left gripper (0 open .. 1 closed), right arm targets, right gripper.
         Values outside the documented limits are clamped; a wrong shape or NaN raises ``ValueError``.
+        With sensors on, the command executed is the one issued ``sensors.action_delay`` periods ago.
         """
-        return self.actuation.apply(action)
+        clamped = self.actuation.clamp(action)
+        self.actuation.apply(self.sensors.command(clamped))
+        return clamped
 
     def action_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """(low, high), each (17,) in ``ACTION_NAMES`` order."""
@@ -148,6 +155,7 @@ class DoorWorld:
         stats.joint_limit_events += int(self.actuation.at_joint_limit(d))
         if self.base_through_doorway():
             self.progress.passed = True
+        self.sensors.advance(self._pose_in_start_frame())
 
     def base_through_doorway(self) -> bool:
         """True when the base's whole footprint lies beyond the wall's far face (plus the margin)."""
@@ -158,22 +166,30 @@ class DoorWorld:
 
     # ---------------------------------------------------------------- readouts
     def state(self) -> np.ndarray:
-        """Proprioception (20,) float32 in ``STATE_NAMES`` order; odometry in the start frame."""
+        """Proprioception (20,) float32 in ``STATE_NAMES`` order, as the robot's sensors measure it
+        (exact with sensors off); odometry in the start frame."""
         d = self.data
-        x, y, yaw = d.qpos[self._base_qpos]
+        _, _, yaw = d.qpos[self._base_qpos]
         vx, vy, omega = d.qvel[self._base_dof]
-        sx, sy, syaw = self._start_pose
-        c, s = math.cos(syaw), math.sin(syaw)
-        dx, dy = x - sx, y - sy
         out = np.empty(len(STATE_NAMES), dtype=np.float32)
-        out[_STATE["odom_x"]] = c * dx + s * dy
-        out[_STATE["odom_y"]] = -s * dx + c * dy
-        out[_STATE["odom_yaw"]] = _wrap(yaw - syaw)
+        out[_STATE_ODOMETRY] = self._pose_in_start_frame()
         out[_STATE["base_v"]] = math.cos(yaw) * vx + math.sin(yaw) * vy
         out[_STATE["base_omega"]] = omega
         out[_STATE_JOINT_SLOTS] = d.qpos[self.actuation.servo_qpos]
         out[_STATE_GRIPPER_SLOTS] = 1.0 - d.qpos[self.actuation.finger_qpos].mean(axis=1) / FINGER_TRAVEL
-        return out
+        return self.sensors.read_state(out)
+
+    def _pose_in_start_frame(self) -> np.ndarray:
+        """The base's true pose (x m, y m, yaw rad) in the frame it started the episode in."""
+        x, y, yaw = self.data.qpos[self._base_qpos]
+        sx, sy, syaw = self._start_pose
+        c, s = math.cos(syaw), math.sin(syaw)
+        dx, dy = x - sx, y - sy
+        return np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(yaw - syaw)])
+
+    def stamp(self) -> float:
+        """The timestamp of an observation taken now, s: the simulation time, jittered with sensors on."""
+        return self.sensors.stamp(self.time)
 
     def privileged(self) -> np.ndarray:
         """Simulator state (16,) float32 in ``PRIVILEGED_NAMES`` order."""
@@ -213,8 +229,9 @@ class DoorWorld:
         return bool(self.data.eq_active[self.door.latch])
 
     def render(self, camera: str) -> np.ndarray:
-        """(H, W, 3) uint8 image of an observation camera (``head``, ``left_wrist``, ``right_wrist``)."""
-        return self.cameras.render(self.data, camera)
+        """(H, W, 3) uint8 image of an observation camera (``head``, ``left_wrist``, ``right_wrist``),
+        as the camera sees it (exposure, blur and noise with sensors on)."""
+        return self.sensors.read_image(camera, self.cameras.render(self.data, camera))
 
     def render_overview(self) -> np.ndarray:
         """(video_height, video_width, 3) uint8 third-person view for videos."""
@@ -239,7 +256,8 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-_STATE = {name: index(STATE_NAMES, name) for name in ("odom_x", "odom_y", "odom_yaw", "base_v", "base_omega")}
+_STATE = {name: index(STATE_NAMES, name) for name in ("base_v", "base_omega")}
+_STATE_ODOMETRY = np.array([index(STATE_NAMES, n) for n in ("odom_x", "odom_y", "odom_yaw")])
 _STATE_JOINT_SLOTS = np.array(
     [index(STATE_NAMES, "lift")] + [index(STATE_NAMES, n) for a in ARMS for n in names.arm_joints(a)]
 )
