@@ -17,7 +17,7 @@ import numpy as np
 from doorpass.layout import ACTION_NAMES, ARMS, index
 from doorpass.sim import names
 from doorpass.sim.config import ActionLimits
-from doorpass.sim.robot_mjcf import FINGER_SPEED, FINGER_TRAVEL, LIFT_RANGE, LIFT_SPEED, RM65_JOINTS
+from doorpass.sim.robot_spec import FINGER_SPEED, FINGER_TRAVEL, LIFT_RANGE, LIFT_SPEED, RM65_JOINTS
 
 if TYPE_CHECKING:
     import mujoco  # types only: these parts work on the model's and data's arrays

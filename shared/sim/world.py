@@ -27,10 +27,10 @@ from doorpass.sim.appearance import Appearance
 from doorpass.sim.config import SimConfig
 from doorpass.sim.contacts import ContactAccount
 from doorpass.sim.door_mechanism import DoorMechanism
-from doorpass.sim.door_mjcf import WALL_THICKNESS
-from doorpass.sim.robot_mjcf import CHASSIS_HALF, FINGER_TRAVEL
+from doorpass.sim.door_spec import WALL_THICKNESS
+from doorpass.sim.robot_spec import CHASSIS_HALF, FINGER_TRAVEL
 from doorpass.sim.scene import Scene
-from doorpass.sim.scene_mjcf import scene_xml
+from doorpass.sim.scene_spec import compile_scene
 from doorpass.sim.sensors import Sensors
 from doorpass.sim.stability import check_stable
 from doorpass.sim.stats import StageProgress, WorldStats
@@ -50,7 +50,7 @@ class DoorWorld:
 
     def __init__(self, config: SimConfig):
         self.config = config
-        self.model = mujoco.MjModel.from_xml_string(scene_xml(config))
+        self.model = compile_scene(config)
         self.data = mujoco.MjData(self.model)
         self.substeps = _substeps(config)
         self.control_dt = self.substeps * self.model.opt.timestep
