@@ -22,7 +22,11 @@ episode length (and a test below checks the comparison itself). The reference wa
 SHA-256 digests equalled those of commit 8ad05e7 (the code before the world was split) on the
 machine where both ran; schema version 2's unified statistics (``joint_limit_steps`` gone,
 ``collision_events`` counted over substeps, ``progress["max_door_angle"]`` gone) and its six
-hand-to-handle columns are recorded as 9379eba wrote them.
+hand-to-handle columns are recorded as 9379eba wrote them. The expert episode was recorded again
+when the model came to be built with MuJoCo's ``MjSpec`` instead of MJCF text: its numbers no
+longer pass through the text's six significant digits (largest changes 8e-6 kg·m² in an inertia,
+2e-6 in a body orientation), and the episode came out one step longer (417), with the same stages
+and the rest within the bounds below; the collected episodes and the training step did not change.
 
 Record the reference again, when a change of behaviour is intended, with
 ``python tests/test_pinned_behaviour.py --record`` (and say in the commit what changed).
@@ -43,7 +47,7 @@ from doorpass.seeding import TUNING_SEEDS
 
 REFERENCE = Path(__file__).parent / "data" / "pinned"
 EXPERT_SEED = (13, 0)
-"""(collection seed, index) of the expert episode: 416 steps through every stage, a success."""
+"""(collection seed, index) of the expert episode: 417 steps through every stage, a success."""
 COLLECTION_SEED = 17
 SHORT_RENDERED = ["episode.time_limit=2.0", "images.height=24", "images.width=32"]
 

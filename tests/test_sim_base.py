@@ -10,7 +10,7 @@ import pytest
 
 from doorpass.layout import ACTION_NAMES, PRIVILEGED_NAMES, STATE_NAMES, index
 from doorpass.sim import DoorWorld, draw_scene, load_sim_config, names
-from doorpass.sim.robot_mjcf import BASE_KV_LATERAL
+from doorpass.sim.robot_spec import BASE_KV_LATERAL
 
 
 @pytest.fixture(scope="module")
