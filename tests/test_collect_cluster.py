@@ -71,6 +71,9 @@ class TwoNodeCluster:
         self.dashboard = f"http://127.0.0.1:{dashboard}"
         env = {**os.environ, "PATH": f"{VENV_BIN}:{os.environ.get('PATH', '')}"}
         env.pop("RAY_ADDRESS", None)
+        # On SIGTERM a `ray start --block` node first drains, for Ray Serve, up to 30 s by default;
+        # nothing here serves, so the nodes stop at once.
+        env["RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S"] = "0"
         common = ["--block", "--num-cpus", "1", "--object-store-memory", str(100 * 1024**2),
                   "--node-ip-address", "127.0.0.1"]
         head = [
@@ -198,7 +201,7 @@ def test_jobs_submit_status_and_logs_through_the_dashboard(cluster, tmp_path):
     assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1
 
 
-def test_the_evaluator_service_runs_as_a_ray_job_on_the_cluster(cluster, tmp_path):
+def test_the_evaluator_service_runs_as_a_ray_job_on_the_cluster(cluster, tmp_path, new_mlflow_db):
     """``doorpass jobs submit ... evaluator serve --once``: the job's driver on the head scores a
     checkpoint with actors on the cluster, and records it in MLflow."""
     from mlflow import MlflowClient
@@ -206,7 +209,7 @@ def test_the_evaluator_service_runs_as_a_ray_job_on_the_cluster(cluster, tmp_pat
     from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
 
     store = write_store(tmp_path / "store.zarr", episodes=2)
-    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     train = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
              "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
     run_id = summary_of(run_cli(train, tracking_uri, tmp_path))["run_id"]
@@ -238,11 +241,11 @@ def worker_nodes(cluster: TwoNodeCluster, class_name: str) -> set[str]:
     return {actor.node_id for actor in actors}
 
 
-def test_a_two_worker_training_run_and_an_evaluation_each_use_both_nodes(cluster, tmp_path):
+def test_a_two_worker_training_run_and_an_evaluation_each_use_both_nodes(cluster, tmp_path, new_mlflow_db):
     """The training store is synthetic: only successful expert episodes are trained on, and short
     collected episodes do not pass the door."""
     address = ["--ray-address", cluster.address]
-    tracking = ["--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"]
+    tracking = ["--tracking-uri", f"sqlite:///{new_mlflow_db(tmp_path)}"]
     train_store = write_store(tmp_path / "train.zarr", episodes=2)
     run = doorpass("train", "--store", str(train_store), "--config", "state", "--steps", "2",
                    "--checkpoint-every", "2", "--batch-size", "8", "--workers", "2", *sets(STATE_TINY),

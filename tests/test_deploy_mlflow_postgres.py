@@ -314,12 +314,12 @@ def test_an_unreachable_tracking_server_is_refused_in_one_line(tmp_path, monkeyp
     assert sorted(p.name for p in tmp_path.iterdir()) == before
 
 
-def test_a_database_at_another_schema_version_is_refused_in_one_line_and_left_alone(tmp_path, monkeypatch, capsys):
+def test_a_database_at_another_schema_version_is_refused_in_one_line_and_left_alone(
+    tmp_path, monkeypatch, capsys, new_mlflow_db
+):
     monkeypatch.chdir(tmp_path)
-    database = tmp_path / "mlflow.db"
     # this MLflow's tables, made in another process: MLflow keeps each database it opened open
-    make = f"from mlflow import MlflowClient; MlflowClient('sqlite:///{database}').search_experiments()"
-    subprocess.run([sys.executable, "-c", make], check=True, capture_output=True, timeout=120)
+    database = new_mlflow_db(tmp_path)
     with sqlite3.connect(database) as db:
         db.execute("UPDATE alembic_version SET version_num = ?", (OLD_SCHEMA,))
     written = hashlib.sha256(database.read_bytes()).hexdigest()

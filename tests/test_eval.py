@@ -23,10 +23,10 @@ SHORT = ["--set", "episode.time_limit=2.0"]
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
+def tiny_run(tmp_path_factory, new_mlflow_db):
     folder = tmp_path_factory.mktemp("eval")
     store = write_store(folder / "store.zarr", episodes=2)
-    tracking_uri = f"sqlite:///{folder / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(folder)}"
     args = ["train", "--store", str(store), "--config", "state", "--steps", "4", "--checkpoint-every", "2",
             "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
     summary = summary_of(run_cli(args, tracking_uri, folder))
@@ -162,10 +162,10 @@ def broken_runs(tiny_run):
     return {"EMPTY": empty, "BROKEN": broken}
 
 
-def test_a_checkpoint_whose_cameras_the_preset_does_not_render_is_refused(ray_session, tmp_path, capsys):
+def test_a_checkpoint_whose_cameras_the_preset_does_not_render_is_refused(ray_session, tmp_path, capsys, new_mlflow_db):
     """A visual policy trained on 48x64 frames cannot drive the paper preset's 180x240 cameras."""
     store = write_store(tmp_path / "store.zarr", episodes=2)
-    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     args = ["train", "--store", str(store), "--config", "cpu-small", "--steps", "2", "--batch-size", "4",
             *sets(VISUAL_TINY)]  # fmt: skip
     run_id = summary_of(run_cli(args, tracking_uri, tmp_path))["run_id"]

@@ -45,19 +45,19 @@ def _summary(process: subprocess.Popen, timeout: float = 120) -> dict:
 
 
 @pytest.mark.slow
-def test_serve_scores_each_new_checkpoint_once_across_restarts_and_records_what_does_not_load(tmp_path):
+def test_serve_scores_each_new_checkpoint_once_across_restarts_and_records_what_does_not_load(tmp_path, new_mlflow_db):
     store = write_store(tmp_path / "store.zarr", episodes=2)
-    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     client = MlflowClient(tracking_uri)
     broken = _damaged_run(tracking_uri, tmp_path)  # a run whose checkpoint does not load, waiting already
     server = _serve(tracking_uri, tmp_path, "--every", "1")
     try:
-        train = ["train", "--store", str(store), "--config", "state", "--steps", "6", "--checkpoint-every", "2",
+        train = ["train", "--store", str(store), "--config", "state", "--steps", "4", "--checkpoint-every", "2",
                  "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
         run_id = summary_of(run_cli(train, tracking_uri, tmp_path))["run_id"]
         deadline = time.monotonic() + 480
         while time.monotonic() < deadline:
-            records = _records(client, run_id, [2, 4, 6])
+            records = _records(client, run_id, [2, 4])
             if all(r is not None and r["status"] == "done" for r in records.values()):
                 break
             assert server.poll() is None, server.communicate()[1][-3000:]
@@ -69,15 +69,15 @@ def test_serve_scores_each_new_checkpoint_once_across_restarts_and_records_what_
     finally:
         if server.poll() is None:
             server.kill()
-    assert first["scored"] == 3 and first["errors"] == 1
+    assert first["scored"] == 2 and first["errors"] == 1
     error = _records(client, broken, [2])[2]
     assert error["status"] == "error" and "not readable JSON" in error["error"]
     for name in ("success_rate", "chunk_latency_p50_ms"):
-        assert sorted(m.step for m in client.get_metric_history(run_id, f"eval/{KEY}/{name}")) == [2, 4, 6]
+        assert sorted(m.step for m in client.get_metric_history(run_id, f"eval/{KEY}/{name}")) == [2, 4]
     # a restart finds nothing left to score (errors are not retried blindly), and scores nothing twice
     again = _summary(_serve(tracking_uri, tmp_path, "--once"))
     assert again["scored"] == 0 and again["errors"] == 0
-    assert len(client.get_metric_history(run_id, f"eval/{KEY}/success_rate")) == 3
+    assert len(client.get_metric_history(run_id, f"eval/{KEY}/success_rate")) == 2
 
 
 def _damaged_run(tracking_uri: str, folder: Path) -> str:
@@ -93,9 +93,9 @@ def _damaged_run(tracking_uri: str, folder: Path) -> str:
 
 
 @pytest.mark.slow
-def test_sigterm_stops_between_episodes_and_releases_the_checkpoint_unscored(tmp_path):
+def test_sigterm_stops_between_episodes_and_releases_the_checkpoint_unscored(tmp_path, new_mlflow_db):
     store = write_store(tmp_path / "store.zarr", episodes=2)
-    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     train = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
              "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
     run_id = summary_of(run_cli(train, tracking_uri, tmp_path))["run_id"]

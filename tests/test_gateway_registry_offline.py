@@ -58,9 +58,10 @@ class MlflowServer:
 
 
 @pytest.mark.slow
-def test_the_gateway_keeps_serving_its_version_while_the_registry_is_away_and_says_so(tmp_path):
+def test_the_gateway_keeps_serving_its_version_while_the_registry_is_away_and_says_so(tmp_path, new_mlflow_db):
     from mlflow import MlflowClient
 
+    new_mlflow_db(tmp_path)  # the server's database
     server = MlflowServer(tmp_path, free_port())
     gateway = robot = None
     try:

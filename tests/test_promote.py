@@ -19,10 +19,10 @@ SHORT = ["--set", "episode.time_limit=2.0"]
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
+def tiny_run(tmp_path_factory, new_mlflow_db):
     folder = tmp_path_factory.mktemp("promote")
     store = write_store(folder / "store.zarr", episodes=2)
-    tracking_uri = f"sqlite:///{folder / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(folder)}"
     args = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
             "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
     summary = summary_of(run_cli(args, tracking_uri, folder))

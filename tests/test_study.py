@@ -14,9 +14,9 @@ from train_support import VISUAL_TINY, write_store
 pytestmark = pytest.mark.slow
 
 
-def test_a_row_of_the_table_trains_scores_and_nests_under_the_parent(ray_session, tmp_path, capsys):
+def test_a_row_of_the_table_trains_scores_and_nests_under_the_parent(ray_session, tmp_path, capsys, new_mlflow_db):
     store = write_store(tmp_path / "store.zarr", episodes=2)  # 48x64 frames, collection seed 0
-    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     tiny = [item for value in VISUAL_TINY + ["batch_size=4"] for item in ("--set", value)]
     sim = ["--eval-set", "images.height=48", "--eval-set", "images.width=64", "--eval-set", "episode.time_limit=1.0"]
     code = main(["study", "--store", str(store), "--rows", "shared-encoder", "--steps", "2",

@@ -54,8 +54,10 @@ def mlflow_server(folder: Path):
         "--artifacts-destination", str(folder / "artifacts"),
         "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
     ]  # fmt: skip
+    # No job runner (GenAI jobs, several more Python processes): doorpass runs none, as deploy/mlflow says.
+    env = dict(os.environ, MLFLOW_SERVER_ENABLE_JOB_EXECUTION="false")
     log = open(folder / "server.log", "w")
-    server = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    server = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
     url = f"http://127.0.0.1:{port}"
     try:
         wait_healthy(url, server, folder / "server.log")
@@ -152,7 +154,8 @@ GENAI_VIEW_ONLY = "Observability"
 
 
 @pytest.mark.slow
-def test_the_ui_shows_the_training_run_by_name_with_its_metrics(tmp_path):
+def test_the_ui_shows_the_training_run_by_name_with_its_metrics(tmp_path, new_mlflow_db):
+    new_mlflow_db(tmp_path)  # the server's database
     with mlflow_server(tmp_path) as url:
         summary = train_against(url, tmp_path)
         run = check_rest(url, summary["run_id"])
@@ -170,8 +173,8 @@ def test_the_ui_shows_the_training_run_by_name_with_its_metrics(tmp_path):
     assert "train/loss" in metrics and set(metrics) <= set(overview), f"metrics {metrics} not all in the overview"
 
 
-def test_the_training_experiment_is_marked_as_model_training(tmp_path, monkeypatch):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+def test_the_training_experiment_is_marked_as_model_training(tmp_path, monkeypatch, new_mlflow_db):
+    uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     client = MlflowClient(uri)
     created = tracking.experiment_id(uri)
     assert client.get_experiment(created).tags[tracking.EXPERIMENT_KIND_TAG] == tracking.EXPERIMENT_KIND_TRAINING

@@ -53,10 +53,12 @@ def _first_step_by_hand(store, overrides: list[str]) -> tuple[list[float], list[
 
 
 @pytest.mark.slow
-def test_two_workers_train_disjoint_shards_on_averaged_gradients(ray_session, tmp_path, monkeypatch, capsys):
+def test_two_workers_train_disjoint_shards_on_averaged_gradients(
+    ray_session, tmp_path, monkeypatch, capsys, new_mlflow_db
+):
     monkeypatch.chdir(tmp_path)
     store = write_store(tmp_path / "store.zarr", episodes=3, image=(24, 32))
-    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     code = main(["train", "--store", str(store), "--config", "state", "--steps", "6", "--batch-size", str(BATCH),
                  "--checkpoint-every", "3", "--workers", str(WORKERS), *sets(STATE_TINY),
                  "--tracking-uri", tracking_uri, "--json"])  # fmt: skip
@@ -99,11 +101,11 @@ def test_every_rank_gets_its_own_share_of_each_pass(tmp_path):
     assert len(ids[0]) == len(ids[1]) == 4 * per_rank and not ids[0] & ids[1]
 
 
-def test_a_batch_that_does_not_split_over_the_workers_is_refused(tmp_path, monkeypatch, capsys):
+def test_a_batch_that_does_not_split_over_the_workers_is_refused(tmp_path, monkeypatch, capsys, new_mlflow_db):
     monkeypatch.chdir(tmp_path)
     store = write_store(tmp_path / "store.zarr", episodes=1, image=(24, 32))
     code = main(["train", "--store", str(store), "--config", "state", "--batch-size", "15", "--workers", "2",
-                 *sets(STATE_TINY), "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"])  # fmt: skip
+                 *sets(STATE_TINY), "--tracking-uri", f"sqlite:///{new_mlflow_db(tmp_path)}"])  # fmt: skip
     assert code == 2
     assert "batch size 15 does not split evenly over 2 workers" in capsys.readouterr().err
 

@@ -29,9 +29,9 @@ def _command(store, tracking_uri, run_name):
 
 
 @pytest.mark.slow
-def test_sigkilled_run_resumes_the_same_mlflow_run_and_matches_an_uninterrupted_one(tmp_path):
+def test_sigkilled_run_resumes_the_same_mlflow_run_and_matches_an_uninterrupted_one(tmp_path, new_mlflow_db):
     store = write_store(tmp_path / "store.zarr", episodes=3, image=(24, 32))
-    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     client = MlflowClient(tracking_uri)
     env = dict(os.environ, OMP_NUM_THREADS="1")
     command = [sys.executable, "-m", "doorpass.cli", *_command(store, tracking_uri, "killed"),

@@ -14,7 +14,7 @@ from mlflow import MlflowClient
 from doorpass.cli import main
 from doorpass.data import EpisodeStore
 from doorpass import tracking
-from train_support import sets, write_store
+from train_support import run_cli, sets, summary_of, write_store
 
 STEPS = 150
 LEARNS = ["policy_overrides.down_dims=[64, 128]", "policy_overrides.diffusion_step_embed_dim=32", "data.num_workers=0",
@@ -23,18 +23,14 @@ LEARNS = ["policy_overrides.down_dims=[64, 128]", "policy_overrides.diffusion_st
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def trained(tmp_path_factory, new_mlflow_db):
     folder = tmp_path_factory.mktemp("train")
     store = write_store(folder / "store.zarr", episodes=3, image=(24, 32))
-    tracking_uri = f"sqlite:///{folder / 'mlflow.db'}"
+    tracking_uri = f"sqlite:///{new_mlflow_db(folder)}"
     args = ["train", "--store", str(store), "--config", "state", "--steps", str(STEPS), "--batch-size", "16",
-            "--checkpoint-every", "75", "--seed", "3", *sets(LEARNS), "--tracking-uri", tracking_uri,
-            "--json"]  # fmt: skip
-    done = subprocess.run([sys.executable, "-m", "doorpass.cli", *args], cwd=folder, capture_output=True,
-                          text=True, timeout=240)  # fmt: skip
-    assert done.returncode == 0, done.stderr[-3000:]
-    summary = json.loads(done.stdout.strip().splitlines()[-1])
-    return summary, MlflowClient(tracking_uri), store, done.stderr
+            "--checkpoint-every", "75", "--seed", "3", *sets(LEARNS)]  # fmt: skip
+    done = run_cli(args, tracking_uri, folder, timeout=240)  # one thread per library, as the other trainer tests
+    return summary_of(done), MlflowClient(tracking_uri), store, done.stderr
 
 
 def test_the_summary_names_the_run_its_data_and_its_checkpoint(trained):
@@ -101,13 +97,13 @@ def test_lora_rank_without_init_from_is_refused(tmp_path, capsys):
     assert "--lora-rank needs --init-from" in capsys.readouterr().err
 
 
-def test_the_act_baseline_trains_behind_the_same_interface(tmp_path, monkeypatch, capsys):
+def test_the_act_baseline_trains_behind_the_same_interface(tmp_path, monkeypatch, capsys, new_mlflow_db):
     monkeypatch.chdir(tmp_path)
     store = write_store(tmp_path / "store.zarr", episodes=1)
     small_act = ["policy=act-cpu-small", "policy_overrides.image_shape=[48, 64]", "data.num_workers=0",
                  "policy_overrides.encoder.resize_shape=null", "policy_overrides.encoder.crop_shape=[40, 56]"]  # fmt: skip
     code = main(["train", "--store", str(store), "--config", "act", "--steps", "2", "--batch-size", "4",
-                 *sets(small_act), "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}", "--json"])  # fmt: skip
+                 *sets(small_act), "--tracking-uri", f"sqlite:///{new_mlflow_db(tmp_path)}", "--json"])  # fmt: skip
     captured = capsys.readouterr()
     assert code == 0, captured.err[-2000:]
     summary = json.loads(captured.out.strip().splitlines()[-1])

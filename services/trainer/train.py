@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from doorpass.cluster import check_reachable, cluster_address
 from doorpass.commandline import ArgumentError
 from doorpass.config import config_to_dict
 from doorpass.data.location import store_location
@@ -35,6 +36,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise ArgumentError("doorpass train: --lora-rank needs --init-from (the model whose adapters to train)")
     config = load_train_config(args.config, [*_flag_overrides(args), *args.overrides])
     policy_config = resolve_policy_config(config)
+    ray_address = cluster_address(args.ray_address) if args.workers > 1 else None
+    if ray_address:
+        check_reachable(ray_address)  # before a run is made and the store is read, not after
     tracking_uri = resolve_tracking_uri(args.tracking_uri)
     store = store_location(args.store)  # an absolute path, or the s3:// URL as given
     init_from = args.init_from

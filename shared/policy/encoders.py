@@ -10,7 +10,6 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-import torchvision
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
@@ -83,8 +82,12 @@ class ResNet18Trunk(nn.Module):
 
     def __init__(self, pretrained: bool, group_norm_groups: int) -> None:
         super().__init__()
+        # imported here: torchvision takes seconds to import, and only this trunk needs it, so
+        # processes whose policy has none (state, convnet) start that much sooner
+        from torchvision.models import resnet18
+
         norm = None if pretrained else _group_norm(group_norm_groups)
-        self.net = torchvision.models.resnet18(weights=None, norm_layer=norm)
+        self.net = resnet18(weights=None, norm_layer=norm)
         self.net.fc = nn.Identity()
 
     def forward(self, x: Tensor) -> Tensor:
