@@ -34,7 +34,7 @@ class DoorPassEnv(gym.Env):
     """The door task in simulation; ``env.unwrapped.world`` is the :class:`DoorWorld` underneath.
 
     Args:
-        preset: sim preset under ``configs/sim`` (``paper``, ``wide``, ``none``).
+        preset: sim preset under ``configs/sim`` (``paper``, ``wide``, ``none``, ``closer``).
         scenario: ``nominal``, ``disturbance`` or ``unseen_colors``.
         overrides: ``key.sub=value`` overrides of the preset.
         config: a ready :class:`SimConfig` (then ``preset`` is only its label, ``env.preset``).
