@@ -66,6 +66,7 @@ class Sensors:
 
     @property
     def active(self) -> bool:
+        """Sensors on for this episode (it has drawn errors)."""
         return self.errors is not None
 
     def reset(self, seed: int, errors: SensorErrors | None, hold: np.ndarray) -> None:
@@ -88,11 +89,9 @@ class Sensors:
         return self._commands.popleft()
 
     def advance(self, true_pose: np.ndarray) -> None:
-        """After a control step: integrate the odometry from the true pose (x, y, yaw) in the start
-        frame, and draw the next step's noise."""
+        """After a control step, with sensors on (:attr:`active`): integrate the odometry from the
+        true pose (x, y, yaw) in the start frame, and draw the next step's noise."""
         self._step += 1
-        if self.errors is None:
-            return
         delta = true_pose[:2] - self._true[:2]
         forward = np.array([math.cos(self._true[2]), math.sin(self._true[2])])
         sideways = np.array([-forward[1], forward[0]])

@@ -155,7 +155,8 @@ class DoorWorld:
         stats.joint_limit_events += int(self.actuation.at_joint_limit(d))
         if self.base_through_doorway():
             self.progress.passed = True
-        self.sensors.advance(self._pose_in_start_frame())
+        if self.sensors.active:
+            self.sensors.advance(self._pose_in_start_frame())
 
     def base_through_doorway(self) -> bool:
         """True when the base's whole footprint lies beyond the wall's far face (plus the margin)."""
