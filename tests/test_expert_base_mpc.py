@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from doorpass.expert.base_mpc import BaseMPC
-from doorpass.expert.base_paths import along_polyline, concatenate, turn_in_place
+from doorpass.expert.base_paths import along_polyline, concatenate, curve_onto_line, turn_in_place
 from doorpass.expert.config import BaseMPCConfig
 
 DT = 0.1
@@ -48,6 +48,24 @@ def test_tracks_a_curved_path_from_an_offset_start():
     assert np.hypot(*(poses[-1, :2] - path.goal[:2])) < 0.02
     assert abs(poses[-1, 2] - path.goal[2]) < 0.05
     assert mpc.remaining_steps() == 0
+
+
+def test_a_curve_onto_a_line_is_smooth_and_followed_onto_the_line():
+    """The drive through's S-curve (left 0.3 rad, 0.11 m off the line): it leaves along the base's
+    heading, arrives along +x, turns without a corner, and the base ends on the line, square to it."""
+    config = BaseMPCConfig()
+    start = np.array([-1.3, 0.17, 0.3])
+    curve = curve_onto_line(start, (-0.7, 0.06), 0.3, 30)
+    np.testing.assert_allclose(curve[[0, -1]], [start[:2], (-0.7, 0.06)])
+    heading = np.unwrap(np.arctan2(*np.diff(curve, axis=0).T[::-1]))
+    assert abs(heading[0] - 0.3) < 0.05 and abs(heading[-1]) < 0.05
+    assert np.abs(np.diff(heading)).max() < 0.15  # no corner: the heading changes a little per point
+    path = along_polyline(np.vstack([curve, [0.3, 0.06]]), 0.32, 0.3, DT)
+    mpc = BaseMPC(config, DT)
+    mpc.follow(path)
+    poses = drive(mpc, start, len(path) + 20, config)
+    beyond = poses[:, 0] > -0.45  # from where the base's front reaches the wall
+    assert np.abs(poses[beyond, 1] - 0.06).max() < 0.01 and np.abs(poses[beyond, 2]).max() < 0.05
 
 
 def test_backs_away_after_turning_in_place():

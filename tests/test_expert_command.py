@@ -39,6 +39,7 @@ def test_summary_reports_success_failures_and_statistics(tmp_path: Path):
     for key in ("joint_limit_events", "collision_events", "max_lateral_slip", "recoveries", "seconds"):
         assert key in summary
     assert summary["max_lateral_slip"] < 0.05
+    assert summary["max_contact_force"] == 0.0  # nothing of the robot reached the door in 4 s
     assert video.is_file() and video.stat().st_size > 1000
 
 

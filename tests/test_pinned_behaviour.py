@@ -27,6 +27,10 @@ when the model came to be built with MuJoCo's ``MjSpec`` instead of MJCF text: i
 longer pass through the text's six significant digits (largest changes 8e-6 kg·m² in an inertia,
 2e-6 in a body orientation), and the episode came out one step longer (417), with the same stages
 and the rest within the bounds below; the collected episodes and the training step did not change.
+It was recorded again when the drive through came to follow a smooth curve onto the doorway's line
+instead of a polyline with corners (the same 417 steps and stages, ``clear`` one step sooner, the
+largest contact force 334 N instead of 423 N); the two collected episodes then took the MjSpec
+model's last-digit changes too (their lateral slip moved by 3e-9 m/s), the training step did not.
 
 Record the reference again, when a change of behaviour is intended, with
 ``python tests/test_pinned_behaviour.py --record`` (and say in the commit what changed).

@@ -83,6 +83,18 @@ def along_polyline(
     return ReferencePath(x, y, yaw, -v if reverse else v, _rate(yaw, dt), dt)
 
 
+def curve_onto_line(pose: np.ndarray, join: np.ndarray, lead: float, points: int) -> np.ndarray:
+    """(points, 2) polyline of a cubic Bezier curve from ``pose`` (x, y m, yaw rad) to ``join``
+    (x, y m), leaving along the pose's heading and arriving along world +x, its tangents ``lead``
+    m long at both ends: the heading changes continuously, so a differential drive can follow it."""
+    start = np.asarray(pose[:2], dtype=float)
+    end = np.asarray(join, dtype=float)
+    control = (start, start + lead * np.array([np.cos(pose[2]), np.sin(pose[2])]), end - (lead, 0.0), end)
+    t = np.linspace(0.0, 1.0, points)[:, None]
+    weights = ((1 - t) ** 3, 3 * (1 - t) ** 2 * t, 3 * (1 - t) * t**2, t**3)
+    return sum(w * c for w, c in zip(weights, control))
+
+
 def turn_in_place(pose: np.ndarray, yaw_to: float, omega: float, accel: float, dt: float) -> ReferencePath:
     """Turn at ``pose`` (x, y, yaw) to ``yaw_to`` (rad, taken the short way) at most ``omega`` rad/s."""
     delta = float(wrap_angle(yaw_to - pose[2]))

@@ -92,7 +92,10 @@ class IKConfig:
 
 @dataclass
 class StageConfig:
-    """Where and how far each stage goes (world frame: the wall's robot-side face is x = 0)."""
+    """Where and how far each stage goes (world frame: the wall's robot-side face is x = 0).
+
+    Places are the paper's door's; :func:`doorpass.expert.door_fit.fit_to_door` moves them for a
+    door of another shape."""
 
     approach_speed: float = 0.3
     """Base speed of the approach, m/s."""
@@ -132,8 +135,9 @@ class StageConfig:
     """Lateral position the base drives through the doorway at, m (the opened leaf lies along the
     hinge side, y > 0.4; the latch-side jamb is at y = -0.45)."""
     drive_lead_in: float = 0.3
-    """The drive through first goes this far along the base's heading, then curves onto the
-    doorway's line over as much again, m."""
+    """The drive through curves onto the doorway's line, which it joins twice this far ahead of
+    where it starts (in x), leaving along the base's heading and arriving along the line, its
+    tangents this long, m."""
     drive_speed: float = 0.32
     """Speed of the drive through, m/s."""
     exit_base_x: float = 0.85
@@ -234,6 +238,11 @@ class StageConfig:
     """... on the leaf's edge, m (the open pads leave 2 cm either side of the leaf)."""
     brace_reached_tol: float = 0.03
     """... beyond the free edge, ready to brace, m."""
+    brace_near_tol: float = 0.06
+    """A hand held this near its point beyond the free edge for ``brace_settle_time`` braces from
+    where it is (the arm's wrist at its limit stops it short on some doors), m."""
+    brace_settle_time: float = 2.0
+    """How long the hand holds within ``brace_near_tol`` before it braces from there, s."""
     lever_backout: float = 0.12
     """Leaving the lever, a hand backs out this far along its approach axis, m."""
     release_backoff: float = 0.06
@@ -280,6 +289,8 @@ class StageConfig:
     """Door angles at which the handle's travel toward the robot is tabulated for the pull."""
     pull_path_points: int = 30
     """Points of the reversing arc the base follows during the pull."""
+    drive_curve_points: int = 30
+    """Points of the drive through's curve onto the doorway's line."""
 
 
 @dataclass

@@ -97,6 +97,7 @@ def summarize(metas: list, args: argparse.Namespace, seconds: float) -> dict[str
         "max_lateral_slip": float(max(s["max_lateral_slip"] for s in stats)),
         "mean_lateral_slip": float(np.mean([s["mean_lateral_slip"] for s in stats])),
         "max_door_angle": float(max(s["max_door_angle"] for s in stats)),
+        "max_contact_force": float(max(s["max_contact_force"] for s in stats)),
         "video": args.video,
         "seconds": seconds,
     }

@@ -1,8 +1,8 @@
 """Typed configuration of the simulated world; defaults are the paper's values (preset ``paper``).
 
 Presets live in ``configs/sim/<name>.yaml`` (``paper`` = the empty overlay, ``wide``, ``none``,
-``closer``). Ranges are ``(low, high)`` pairs drawn uniformly from the scene seed when their switch
-is on.
+``closer``, ``varied``, ``real``). Ranges are ``(low, high)`` pairs drawn uniformly from the scene
+seed when their switch is on.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from doorpass.errors import ConfigError
+from doorpass.sim.door_geometry import HINGE_SIDES, DoorGeometry, HingeSide, check_geometry
 
 Range = tuple[float, float]
 ColorRange = tuple[Range, Range, Range]
@@ -237,12 +238,37 @@ class DoorPhysicsRandomization:
 
 
 @dataclass
+class GeometryRandomization:
+    """The door's shape drawn per scene (:mod:`doorpass.sim.door_geometry`); off: ``geometry``."""
+
+    enabled: bool = False
+    leaf_width: Range = (0.80, 1.00)
+    """m."""
+    handle_height: Range = (0.95, 1.10)
+    """Lever pivot height, m."""
+    lever_length: Range = (0.11, 0.15)
+    """m."""
+    frame_depth: Range = (0.10, 0.20)
+    """Wall and frame depth, m."""
+    hinge_sides: tuple[HingeSide, ...] = HINGE_SIDES
+    """Hinge sides drawn from, equally likely."""
+
+    def __post_init__(self) -> None:
+        for name in ("leaf_width", "handle_height", "lever_length", "frame_depth"):
+            _check_range(f"randomization.geometry.{name}", getattr(self, name))
+        check_geometry("randomization.geometry", self.leaf_width, self.handle_height, self.lever_length, self.frame_depth)
+        if not self.hinge_sides:
+            raise ConfigError(f"config key 'randomization.geometry.hinge_sides': name at least one of {list(HINGE_SIDES)}")
+
+
+@dataclass
 class RandomizationConfig:
     start_pose: bool = True
     """Draw the start pose within the jitters of ``StartPoseConfig``; off: the nominal pose."""
     lighting: LightingRandomization = field(default_factory=LightingRandomization)
     appearance: AppearanceRandomization = field(default_factory=AppearanceRandomization)
     door_physics: DoorPhysicsRandomization = field(default_factory=DoorPhysicsRandomization)
+    geometry: GeometryRandomization = field(default_factory=GeometryRandomization)
 
 
 @dataclass
@@ -286,6 +312,8 @@ class SimConfig:
     images: ImageConfig = field(default_factory=ImageConfig)
     start: StartPoseConfig = field(default_factory=StartPoseConfig)
     door: DoorConfig = field(default_factory=DoorConfig)
+    geometry: DoorGeometry = field(default_factory=DoorGeometry)
+    """The door's shape when ``randomization.geometry`` is off (the paper's door)."""
     closer: CloserConfig = field(default_factory=CloserConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)

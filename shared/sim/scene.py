@@ -16,7 +16,8 @@ import numpy as np
 
 from doorpass.config import config_to_dict
 from doorpass.sim.closer import Closer, draw_closer
-from doorpass.sim.config import SCENARIOS, ColorRange, LightingRandomization, Range, SimConfig
+from doorpass.sim.config import SCENARIOS, ColorRange, GeometryRandomization, LightingRandomization, Range, SimConfig
+from doorpass.sim.door_geometry import PAPER_DOOR, DoorGeometry
 from doorpass.sim.sensors import SensorErrors, draw_sensor_errors
 
 RGB = tuple[float, float, float]
@@ -78,14 +79,19 @@ class Scene:
     """The door's EN 1154 closer; None for the spring hinge (``closer.kind``)."""
     sensors: SensorErrors | None
     """This episode's sensor errors; None with perfect sensors (``sensors.enabled``)."""
+    geometry: DoorGeometry = PAPER_DOOR
+    """The door's shape: drawn with ``randomization.geometry`` on, else the config's ``geometry``."""
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready dict (lists for tuples), as kept in ``EpisodeMeta.scene``; ``closer`` and
-        ``sensors`` only where the scene has them, so the paper's scenes read as they always have."""
+        ``sensors`` only where the scene has them and ``geometry`` only where it is not the paper's
+        door, so the paper's scenes read as they always have."""
         data = config_to_dict(self)
         for extra in ("closer", "sensors"):
             if data[extra] is None:
                 del data[extra]
+        if self.geometry == PAPER_DOOR:
+            del data["geometry"]
         return data
 
 
@@ -158,6 +164,8 @@ def draw_scene(config: SimConfig, seed: int, scenario: str = "nominal") -> Scene
         closer = draw_closer(rng, config.closer)
         hinge_damping = hinge_stiffness = 0.0
     sensors = draw_sensor_errors(rng, config.sensors) if config.sensors.enabled else None
+    shape = rand.geometry
+    geometry = _draw_geometry(rng, shape) if shape.enabled else config.geometry
 
     return Scene(
         seed=int(seed),
@@ -180,6 +188,7 @@ def draw_scene(config: SimConfig, seed: int, scenario: str = "nominal") -> Scene
         push=push,
         closer=closer,
         sensors=sensors,
+        geometry=geometry,
     )
 
 
@@ -201,6 +210,14 @@ NOMINAL_AMBIENT = 0.25
 def _hsv_color(rng: np.random.Generator, hsv: ColorRange) -> RGB:
     h, s, v = (float(rng.uniform(lo, hi)) for lo, hi in hsv)
     return tuple(round(c, 6) for c in colorsys.hsv_to_rgb(h % 1.0, s, v))  # type: ignore[return-value]
+
+
+def _draw_geometry(rng: np.random.Generator, shape: GeometryRandomization) -> DoorGeometry:
+    leaf_width, handle_height, lever_length, frame_depth = (
+        float(rng.uniform(*getattr(shape, name))) for name in ("leaf_width", "handle_height", "lever_length", "frame_depth")
+    )
+    side = shape.hinge_sides[int(rng.integers(len(shape.hinge_sides)))]
+    return DoorGeometry(leaf_width, handle_height, lever_length, frame_depth, side)
 
 
 def _light(rng: np.random.Generator, lighting: LightingRandomization) -> Light:

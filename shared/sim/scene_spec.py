@@ -15,6 +15,7 @@ import numpy as np
 
 from doorpass.sim import names
 from doorpass.sim.config import SimConfig
+from doorpass.sim.door_geometry import DoorGeometry
 from doorpass.sim.door_spec import add_door, add_latch, add_wall
 from doorpass.sim.robot_spec import add_robot
 from doorpass.sim.scene import NOMINAL_COLORS
@@ -33,12 +34,14 @@ def _look_at_xyaxes(pos: tuple[float, ...], target: tuple[float, ...]) -> tuple[
     return (*right, *up)
 
 
-def compile_scene(config: SimConfig) -> mujoco.MjModel:
-    """The world's model for ``config`` (nominal appearance; randomization edits the model)."""
+def compile_scene(config: SimConfig, geometry: DoorGeometry | None = None) -> mujoco.MjModel:
+    """The world's model for ``config`` with the door ``geometry`` (default: the config's
+    ``geometry``), in the nominal appearance and door physics (a scene's draw edits the model)."""
+    geometry = config.geometry if geometry is None else geometry
     spec = mujoco.MjSpec.from_string(_settings_xml(config))
     _add_stage(spec, config)
-    add_wall(spec)
-    add_door(spec, config.door)
+    add_wall(spec, geometry)
+    add_door(spec, config.door, geometry)
     add_latch(spec)
     add_robot(spec)
     return spec.compile()

@@ -27,7 +27,7 @@ from doorpass.sim.appearance import Appearance
 from doorpass.sim.config import SimConfig
 from doorpass.sim.contacts import ContactAccount
 from doorpass.sim.door_mechanism import DoorMechanism
-from doorpass.sim.door_spec import WALL_THICKNESS
+from doorpass.sim.door_geometry import DoorGeometry
 from doorpass.sim.robot_spec import CHASSIS_HALF, FINGER_TRAVEL
 from doorpass.sim.scene import Scene
 from doorpass.sim.scene_spec import compile_scene
@@ -45,15 +45,15 @@ HOME_ARM_POSE: dict[str, tuple[float, ...]] = {
 class DoorWorld:
     """The world of one worker. Build once, then ``reset(scene)`` per episode.
 
-    Rendering contexts are created on first use, so build the world inside the worker process.
+    Rendering contexts are created on first use, so build the world inside the worker process. A
+    scene whose door has another shape than the model's gets a model built for it (a compile, and
+    new renderers on the next frame); ``model`` and ``data`` are then new objects.
     """
 
     def __init__(self, config: SimConfig):
         self.config = config
-        self.model = compile_scene(config)
-        self.data = mujoco.MjData(self.model)
         self.substeps = _substeps(config)
-        self.control_dt = self.substeps * self.model.opt.timestep
+        self.control_dt = self.substeps * config.control.physics_dt
         self.limit_steps = int(round(config.episode.time_limit / self.control_dt))
         """Control steps in an episode: ``episode.time_limit`` over the control period."""
         if self.limit_steps < 1:
@@ -61,6 +61,20 @@ class DoorWorld:
                 f"episode.time_limit={config.episode.time_limit:g} s: an episode needs at least one control "
                 f"period of {self.control_dt:g} s"
             )
+        self.sensors = Sensors(config.sensors, self.control_dt)
+        self.scene: Scene | None = None
+        self.progress = StageProgress()
+        self.stats = WorldStats()
+        self._start_pose = np.zeros(3)
+        self._build(config.geometry)
+
+    def _build(self, geometry: DoorGeometry) -> None:
+        """The model of the door ``geometry`` and the parts that act on it."""
+        config = self.config
+        self.geometry = geometry
+        """The door's shape the model is built for."""
+        self.model = compile_scene(config, geometry)
+        self.data = mujoco.MjData(self.model)
         m = self.model
         self._base_qpos = np.array([m.jnt_qposadr[m.joint(n).id] for n in names.BASE_JOINTS])
         self._base_dof = np.array([m.jnt_dofadr[m.joint(n).id] for n in names.BASE_JOINTS])
@@ -71,15 +85,13 @@ class DoorWorld:
         self.contacts = ContactAccount(m, config.episode.breaking_force)
         self.appearance = Appearance(m)
         self.cameras = Cameras(m, config.images)
-        self.sensors = Sensors(config.sensors, self.control_dt)
-        self.scene: Scene | None = None
-        self.progress = StageProgress()
-        self.stats = WorldStats()
-        self._start_pose = np.zeros(3)
 
     # ----------------------------------------------------------------- episode
     def reset(self, scene: Scene) -> None:
-        """Put the world in ``scene``: door physics, colours, lights, start pose; door shut, latched."""
+        """Put the world in ``scene``: door shape, physics, colours, lights, start pose; door shut, latched."""
+        if scene.geometry != self.geometry:
+            self.cameras.close()
+            self._build(scene.geometry)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         self.scene = scene
@@ -163,7 +175,7 @@ class DoorWorld:
         x, _, yaw = self.data.qpos[self._base_qpos]
         hx, hy, _ = CHASSIS_HALF
         reach = abs(math.cos(yaw)) * hx + abs(math.sin(yaw)) * hy
-        return bool(x - reach > WALL_THICKNESS + self.config.episode.pass_margin)
+        return bool(x - reach > self.geometry.frame_depth + self.config.episode.pass_margin)
 
     # ---------------------------------------------------------------- readouts
     def state(self) -> np.ndarray:

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from doorpass.expert.base_paths import along_polyline
+from doorpass.expert.base_paths import along_polyline, curve_onto_line
 from doorpass.expert.geometry import yaw_rotation
 from doorpass.expert.stages.base import FINISHED, Outcome, NeedsRecovery, Stage, StageContext
 from doorpass.expert.stages.observation import Observation
 
 
 class DriveThrough(Stage):
-    """Forward along a gentle curve to the doorway's line, then straight through: no turn on the
-    spot, which would swing the bracing hand off the leaf. The left hand's brace slides along the
+    """Forward along a smooth curve onto the doorway's line, then straight through: no turn on the
+    spot, which would swing the bracing hand off the leaf, and no corner, which the base would cut
+    and overshoot toward the latch-side jamb. The left hand's brace slides along the
     leaf while it can; then the hand rides along off the leaf, and the leaf leans on the robot's
     side as it passes."""
 
@@ -27,8 +28,9 @@ class DriveThrough(Stage):
         s, motion = self.config, self.motion
         self.bracing = True
         pose = obs.base_pose
-        ahead = pose[:2] + s.drive_lead_in * np.array([np.cos(pose[2]), np.sin(pose[2])])
-        points = np.array([pose[:2], ahead, [ahead[0] + s.drive_lead_in, s.doorway_y], [s.exit_base_x, s.doorway_y]])
+        join = (pose[0] + 2 * s.drive_lead_in, s.doorway_y)
+        curve = curve_onto_line(pose, join, s.drive_lead_in, s.drive_curve_points)
+        points = np.vstack([curve, [s.exit_base_x, s.doorway_y]])
         motion.mpc.follow(along_polyline(points, s.drive_speed, s.drive_accel, motion.dt))
 
     def step(self, obs: Observation) -> Outcome | None:

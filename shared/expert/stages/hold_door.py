@@ -22,9 +22,12 @@ class HoldDoor(Stage):
         """Door angle the brace is placed for, rad (the angle on entry)."""
         self.released_at = 0
         """Step of the stage at which the right hand opened."""
+        self.near_since = 0
+        """Step of the stage since which the left hand has held near its point beyond the edge."""
 
     def enter(self, obs: Observation) -> None:
         self.doing = self._beyond_edge
+        self.near_since = 0
         self.motion.task_space("left")
         self.motion.weights["left"] = PUSH_FREE_AXIS
         self.brace_angle = obs.door_angle
@@ -39,11 +42,13 @@ class HoldDoor(Stage):
         return None
 
     def _beyond_edge(self, obs: Observation) -> None:
-        """Beyond the free edge, behind the leaf's plane."""
+        """Beyond the free edge, behind the leaf's plane (or as near as the arm gets)."""
         s, motion = self.config, self.motion
         motion.scheduler.set_gripper("left", CLOSED)
         motion.keyframe("left", self.keypoints.brace(self.brace_angle, s.edge_clearance), obs)
-        if motion.reached("left", obs, s.brace_reached_tol):
+        if not motion.reached("left", obs, s.brace_near_tol):
+            self.near_since = self.steps
+        if motion.reached("left", obs, s.brace_reached_tol) or self.seconds(self.near_since) > s.brace_settle_time:
             self.doing = self._press
 
     def _press(self, obs: Observation) -> None:

@@ -37,6 +37,7 @@ import time
 import numpy as np
 
 from doorpass.expert.config import ExpertConfig
+from doorpass.expert.door_fit import fit_to_door, unsupported_door
 from doorpass.expert.door_model import DoorModel
 from doorpass.expert.stages.approach import Approach
 from doorpass.expert.stages.base import ExpertFailure, NeedsRecovery, Outcome, Stage, StageContext
@@ -77,11 +78,14 @@ RECOVERY_STAGE = Recover.name
 
 
 class DoorExpert:
-    """Drives a :class:`doorpass.sim.world.DoorWorld` through the door; one instance per world."""
+    """Drives a :class:`doorpass.sim.world.DoorWorld` through the door; make one per episode, after
+    the world's reset (it fits its stage settings to the door then in the world:
+    :mod:`doorpass.expert.door_fit`)."""
 
     def __init__(self, world, config: ExpertConfig) -> None:
         self.world = world
-        self.config = config
+        self.config = config = fit_to_door(config, world.geometry)
+        self._unsupported = unsupported_door(world.geometry)
         self.dt = world.control_dt
         self.motion = RobotMotion(world, config)
         keypoints = DoorKeypoints(DoorModel(world.model), config.stages)
@@ -122,6 +126,8 @@ class DoorExpert:
         self.done = False
         self.ik_failures = 0
         self._enter(STAGES[0], obs)
+        if self._unsupported is not None:
+            self.failure = f"{self.stage}: {self._unsupported}"
 
     def observe(self) -> Observation:
         world = self.world
