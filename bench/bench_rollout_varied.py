@@ -2,7 +2,8 @@
 against ``paper`` (the same door every episode), side by side.
 
 Runs the collector's rollout (the real expert, rendered cameras, one kept world per preset, as a
-Ray rollout worker keeps it) for episode ``i`` of ``paper`` and then of ``varied``, alternating
+Ray rollout worker keeps it) for episode ``i`` of ``paper`` and then of ``varied`` (left-hinged
+doors, the ones the expert opens), alternating
 which goes first, so both meet the same load. A ``varied`` episode builds a new model and new
 renderers for its door, which is what this measures. Episodes differ in length from door to door,
 so the figure compared is CPU seconds per simulated second (and per episode, for the record);
@@ -28,6 +29,8 @@ from doorpass.sim.config import load_sim_config  # noqa: E402
 SEED = 101
 """Collection seed of the episodes (outside ``doorpass.seeding.TUNING_SEEDS``)."""
 PRESETS = ("paper", "varied")
+LEFT_HINGED = ["randomization.geometry.hinge_sides=[left]"]
+"""``varied`` is timed on left-hinged doors: the expert ends a right-hinged door's episode at once."""
 
 
 def rollout(config, preset: str, index: int) -> tuple[float, float]:
@@ -44,7 +47,8 @@ def main() -> None:
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    configs = {p: load_sim_config(p, [f"episode.time_limit={args.time_limit:g}"]) for p in PRESETS}
+    limit = [f"episode.time_limit={args.time_limit:g}"]
+    configs = {"paper": load_sim_config("paper", limit), "varied": load_sim_config("varied", limit + LEFT_HINGED)}
     for preset in PRESETS:  # each kept world exists before timing, as on a busy worker
         rollout(configs[preset], preset, args.episodes)
     totals = {p: [0.0, 0.0] for p in PRESETS}

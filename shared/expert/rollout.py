@@ -3,7 +3,9 @@
 ``run_episode`` is what the collector's Ray workers call: a plain function of its arguments. Each
 worker process keeps one :class:`EpisodeRunner` per simulation config and reuses it for every
 episode it runs, so the MuJoCo model is compiled and the renderer made once per worker and config,
-not once per episode (the renderer's first frame costs about 0.4 s, the compile 15 ms). The expert
+not once per episode (the renderer's first frame costs about 0.4 s, the compile 15 ms), except
+where a scene's door has another shape (``randomization.geometry``): the world then builds the
+model of that door. The expert
 is made afresh for every episode (about 20 ms), so an episode is the same whichever worker runs it
 and whatever ran there before. ``EpisodeRunner`` is also what ``doorpass expert`` uses directly.
 """

@@ -95,8 +95,7 @@ def add_door(spec: mujoco.MjSpec, door: DoorConfig, geometry: DoorGeometry) -> N
     # Leaf body frame: on the hinge axis at floor level, axes parallel to the world's when shut.
     leaf_centre = (-LEAF_THICKNESS / 2, -side * hinge_y, LEAF_BOTTOM + half_h)
     face_x = -LEAF_THICKNESS
-    edge_y = -side * (leaf_half + hinge_y)
-    """The free edge's y in the leaf frame."""
+    edge_y = -side * (leaf_half + hinge_y)  # the free edge, in the leaf frame
     handle_z = geometry.handle_height
     pivot = (face_x - HANDLE_STANDOFF, edge_y + side * HANDLE_FROM_EDGE, handle_z)
     width = geometry.leaf_width
