@@ -79,7 +79,7 @@ class Scene:
     """The door's EN 1154 closer; None for the spring hinge (``closer.kind``)."""
     sensors: SensorErrors | None
     """This episode's sensor errors; None with perfect sensors (``sensors.enabled``)."""
-    geometry: DoorGeometry = PAPER_DOOR
+    geometry: DoorGeometry
     """The door's shape: drawn with ``randomization.geometry`` on, else the config's ``geometry``."""
 
     def to_json(self) -> dict[str, Any]:

@@ -34,10 +34,9 @@ def _look_at_xyaxes(pos: tuple[float, ...], target: tuple[float, ...]) -> tuple[
     return (*right, *up)
 
 
-def compile_scene(config: SimConfig, geometry: DoorGeometry | None = None) -> mujoco.MjModel:
-    """The world's model for ``config`` with the door ``geometry`` (default: the config's
-    ``geometry``), in the nominal appearance and door physics (a scene's draw edits the model)."""
-    geometry = config.geometry if geometry is None else geometry
+def compile_scene(config: SimConfig, geometry: DoorGeometry) -> mujoco.MjModel:
+    """The world's model for ``config`` with the door ``geometry``, in the nominal appearance and
+    door physics (a scene's draw edits the model)."""
     spec = mujoco.MjSpec.from_string(_settings_xml(config))
     _add_stage(spec, config)
     add_wall(spec, geometry)
