@@ -160,27 +160,18 @@ def test_the_expert_s_places_move_with_the_door_and_stay_exact_for_the_paper_s()
 
 @pytest.mark.parametrize(
     "geometry",
-    [DoorGeometry(0.80, 1.10, 0.11, 0.20), DoorGeometry(1.00, 0.95, 0.15, 0.10)],
-    ids=["narrow-high-short-deep", "wide-low-long-thin"],
+    [DoorGeometry(0.80, 1.10, 0.11, 0.20, "left"), DoorGeometry(1.00, 0.95, 0.15, 0.10, "right")],
+    ids=["narrow-high-short-deep-left", "wide-low-long-thin-right"],
 )
-def test_the_expert_passes_left_hinged_doors_at_the_ends_of_the_varied_ranges(geometry):
+def test_the_expert_passes_doors_at_the_ends_of_the_varied_ranges_on_either_hinge_side(geometry):
     """Fixed shapes at the corners of ``varied`` on a scene seed outside ``TUNING_SEEDS``."""
-    fields = ("leaf_width", "handle_height", "lever_length", "frame_depth")
-    shape = [f"geometry.{name}={value}" for name, value in zip(fields, geometry.lengths())]
+    fields = ("leaf_width", "handle_height", "lever_length", "frame_depth", "hinge_side")
+    shape = [f"geometry.{name}={getattr(geometry, name)}" for name in fields]
     runner = EpisodeRunner(load_sim_config("paper", SMALL_IMAGES + shape))
     episode = runner.run("paper", "nominal", 13, 0, render=False)
     runner.close()
     assert episode.meta.scene["geometry"] == dataclasses.asdict(geometry)
     assert episode.meta.success, episode.meta.failure
-
-
-def test_the_expert_says_a_right_hinged_door_is_beyond_it():
-    runner = EpisodeRunner(load_sim_config("varied", SMALL_IMAGES + ["randomization.geometry.hinge_sides=[right]"]))
-    episode = runner.run("varied", "nominal", 0, 0, render=False)
-    runner.close()
-    assert not episode.meta.success
-    assert episode.meta.failure == "approach: a right-hinged door: the expert's mirrored strategy is not built"
-    assert len(episode.action) == 1
 
 
 @pytest.mark.parametrize(

@@ -16,8 +16,8 @@ paper's door every value stays exactly what the config says):
 - the left hand's place on the lever with the lever's tip (the right hand stays near the pivot).
 
 The door's shape is what the simulator built (``DoorWorld.geometry``), as privileged as the door
-state the expert already reads. The expert's strategy is for a left-hinged door; see
-:func:`unsupported_door`.
+state the expert already reads. The places are for a left-hinged door; a right-hinged one is
+planned as its left-hinged twin (:mod:`doorpass.expert.stages.mirror`).
 """
 
 from __future__ import annotations
@@ -64,9 +64,3 @@ def fit_to_door(config: ExpertConfig, geometry: DoorGeometry) -> ExpertConfig:
     )
     return dataclasses.replace(config, stages=stages)
 
-
-def unsupported_door(geometry: DoorGeometry) -> str | None:
-    """Why the expert cannot open this door, or None if it can."""
-    if geometry.hinge_side != "left":
-        return "a right-hinged door: the expert's mirrored strategy is not built"
-    return None

@@ -49,7 +49,8 @@ class StartPoseConfig:
     lateral_jitter: float = 0.03
     """Half width of the uniform draw around ``lateral``, m."""
     longitudinal: float = 0.0
-    """Base centre's offset along the wall from the doorway centre, m (+ toward the hinge)."""
+    """Base centre's offset along the wall from the doorway centre, m (+ toward the hinge; a
+    right-hinged door's start pose is the mirror image of a left-hinged one's)."""
     longitudinal_jitter: float = 0.03
     yaw_jitter: float = 1.00
     """Half width of the yaw draw around facing the door, rad (the paper prints +-1.00 rad)."""

@@ -55,6 +55,11 @@ RM65_JOINTS: tuple[ArmJointSpec, ...] = (
 """RM65 kinematics and limits (RealMan's Apache-2.0 URDF in ``ros2_rm_robot``; docs/robot-interface.md);
 gains and masses are this model's choices."""
 
+ARM_MIRROR_SIGNS: tuple[float, ...] = (-1.0, 1.0, 1.0, -1.0, 1.0, -1.0)
+"""The robot is its own mirror image in its x-z plane: the reflection of one arm at joint angles
+q (rad) is the other arm at ``ARM_MIRROR_SIGNS * q`` (joints 1, 4 and 6 turn the other way; its
+fingers swap; ``tests/test_expert_mirror.py`` checks every link)."""
+
 JOINT_FRICTION_DAMPING = 0.5
 """Passive viscous damping of every arm joint (gearbox losses), N·m·s/rad."""
 

@@ -166,6 +166,8 @@ def draw_scene(config: SimConfig, seed: int, scenario: str = "nominal") -> Scene
     sensors = draw_sensor_errors(rng, config.sensors) if config.sensors.enabled else None
     shape = rand.geometry
     geometry = _draw_geometry(rng, shape) if shape.enabled else config.geometry
+    # the start is drawn for a left-hinged door; a right-hinged door's is its mirror image
+    start_y, start_yaw = geometry.side * start_y, geometry.side * start_yaw
 
     return Scene(
         seed=int(seed),

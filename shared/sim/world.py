@@ -28,7 +28,7 @@ from doorpass.sim.config import SimConfig
 from doorpass.sim.contacts import ContactAccount
 from doorpass.sim.door_mechanism import DoorMechanism
 from doorpass.sim.door_geometry import DoorGeometry
-from doorpass.sim.robot_spec import CHASSIS_HALF, FINGER_TRAVEL
+from doorpass.sim.robot_spec import ARM_MIRROR_SIGNS, CHASSIS_HALF, FINGER_TRAVEL
 from doorpass.sim.scene import Scene
 from doorpass.sim.scene_spec import compile_scene
 from doorpass.sim.sensors import Sensors
@@ -39,7 +39,17 @@ HOME_ARM_POSE: dict[str, tuple[float, ...]] = {
     "left": (0.191, -0.372, -2.271, 0.943, 2.145, -1.035),
     "right": (-0.261, -2.194, 2.233, -1.667, 0.757, 0.405),
 }
-"""Folded arm pose at the start of an episode, rad (clear of the door and the body)."""
+"""Folded arm pose at the start of an episode at a left-hinged door, rad (clear of the door and
+the body)."""
+
+
+def home_arm_pose(hinge_side: str) -> dict[str, np.ndarray]:
+    """Arm -> (6,) folded joints at the start, rad: :data:`HOME_ARM_POSE`, or at a right-hinged
+    door its mirror image (each arm folded as the other is at a left-hinged door)."""
+    if hinge_side == "left":
+        return {arm: np.array(HOME_ARM_POSE[arm]) for arm in ARMS}
+    signs = np.array(ARM_MIRROR_SIGNS)
+    return {"left": signs * HOME_ARM_POSE["right"], "right": signs * HOME_ARM_POSE["left"]}
 
 
 class DoorWorld:
@@ -99,8 +109,8 @@ class DoorWorld:
         self.appearance.apply(scene)
         d.qpos[self._base_qpos] = (scene.start_x, scene.start_y, scene.start_yaw)
         d.qpos[m.jnt_qposadr[m.joint(names.LIFT_JOINT).id]] = scene.start_lift
-        for arm in ARMS:
-            for joint, q in zip(names.arm_joints(arm), HOME_ARM_POSE[arm]):
+        for arm, pose in home_arm_pose(scene.geometry.hinge_side).items():
+            for joint, q in zip(names.arm_joints(arm), pose):
                 d.qpos[m.jnt_qposadr[m.joint(joint).id]] = q
         d.qpos[self.actuation.finger_qpos.ravel()] = FINGER_TRAVEL
         self.door.shut_and_latch(d)

@@ -1,8 +1,9 @@
 """The stage machine: what the expert does, stage by stage, and how it recovers.
 
 World frame (``docs/robot-interface.md``): the wall's robot-side face is x = 0, the hinge on the
-robot's left (y > 0), the lever handle on the right, the door opens toward the robot. Stages, in
-order (``STAGES``):
+robot's left (y > 0), the lever handle on the right, the door opens toward the robot. A door hinged
+on the right is planned as its left-hinged mirror image (:mod:`doorpass.expert.stages.mirror`), so
+the roles below swap arms there. Stages, in order (``STAGES``):
 
 - ``approach``: the base turns to face the door and drives to the grasp pose (backing up first so
   the right arm can unfold in joint space clear of the leaf); the right hand goes to a keypoint in
@@ -37,7 +38,7 @@ import time
 import numpy as np
 
 from doorpass.expert.config import ExpertConfig
-from doorpass.expert.door_fit import fit_to_door, unsupported_door
+from doorpass.expert.door_fit import fit_to_door
 from doorpass.expert.door_model import DoorModel
 from doorpass.expert.stages.approach import Approach
 from doorpass.expert.stages.base import ExpertFailure, NeedsRecovery, Outcome, Stage, StageContext
@@ -46,6 +47,7 @@ from doorpass.expert.stages.handle import Grasp, Reach, TurnHandle
 from doorpass.expert.stages.handover import Handover
 from doorpass.expert.stages.hold_door import HoldDoor
 from doorpass.expert.stages.keypoints import DoorKeypoints
+from doorpass.expert.stages.mirror import DoorMirror
 from doorpass.expert.stages.motion import RobotMotion
 from doorpass.expert.stages.observation import Observation
 from doorpass.expert.stages.pull_open import PullOpen
@@ -80,15 +82,18 @@ RECOVERY_STAGE = Recover.name
 class DoorExpert:
     """Drives a :class:`doorpass.sim.world.DoorWorld` through the door; make one per episode, after
     the world's reset (it fits its stage settings to the door then in the world:
-    :mod:`doorpass.expert.door_fit`)."""
+    :mod:`doorpass.expert.door_fit`, and plans a right-hinged door in its mirror)."""
 
     def __init__(self, world, config: ExpertConfig) -> None:
         self.world = world
-        self.config = config = fit_to_door(config, world.geometry)
-        self._unsupported = unsupported_door(world.geometry)
+        self.mirror = DoorMirror(world) if world.geometry.hinge_side == "right" else None
+        """The left-hinged twin the expert plans in, for a right-hinged door (else None)."""
+        twin = world if self.mirror is None else self.mirror
+        geometry, model = twin.geometry, twin.model
+        self.config = config = fit_to_door(config, geometry)
         self.dt = world.control_dt
-        self.motion = RobotMotion(world, config)
-        keypoints = DoorKeypoints(DoorModel(world.model), config.stages)
+        self.motion = RobotMotion(model, world.config.actions, self.dt, config)
+        keypoints = DoorKeypoints(DoorModel(model), config.stages)
         context = StageContext(self.motion, keypoints, config.stages, world.config.door)
         self.stages: dict[str, Stage] = {stage.name: stage(context) for stage, _ in TRANSITIONS}
         self.next_stage = {stage.name: None if after is None else after.name for stage, after in TRANSITIONS}
@@ -126,15 +131,14 @@ class DoorExpert:
         self.done = False
         self.ik_failures = 0
         self._enter(STAGES[0], obs)
-        if self._unsupported is not None:
-            self.failure = f"{self.stage}: {self._unsupported}"
 
     def observe(self) -> Observation:
+        """This step's reading, of the left-hinged twin where the door is hinged on the right."""
         world = self.world
         privileged = world.privileged()
         state = world.state()
         data = world.data
-        return Observation(
+        obs = Observation(
             time=world.time,
             base_pose=privileged[self._base_pose].astype(float),
             base_speed=abs(float(state[index(STATE_NAMES, "base_v")])),
@@ -146,6 +150,7 @@ class DoorExpert:
             tcp={arm: data.site_xpos[self._tcp_sites[arm]].copy() for arm in ARMS},
             grippers={arm: float(state[self._state_gripper[arm]]) for arm in ARMS},
         )
+        return obs if self.mirror is None else self.mirror.observation(obs)
 
     def act(self) -> np.ndarray:
         """The action (17,) for this control step, in ``ACTION_NAMES`` order."""
@@ -161,7 +166,7 @@ class DoorExpert:
         self.step_count += 1
         action = self._command(obs)
         self.timing["stages"] = decided - started
-        return action
+        return action if self.mirror is None else self.mirror.action(action)
 
     @property
     def stage_index(self) -> int:

@@ -9,6 +9,7 @@ tracks the base path.
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from doorpass.expert.base_mpc import BaseMPC
@@ -19,30 +20,31 @@ from doorpass.expert.ik import DualArmIK, IKResult
 from doorpass.expert.scheduler import TaskSpaceScheduler
 from doorpass.expert.stages.observation import Observation
 from doorpass.layout import ARMS
-from doorpass.sim.world import HOME_ARM_POSE
+from doorpass.sim.config import ActionLimits
+from doorpass.sim.world import home_arm_pose
 
 OPEN, CLOSED = 0.0, 1.0
 """Finger commands."""
 
 
 class RobotMotion:
-    """The expert's planners for one world and what the stages have asked of them this episode."""
+    """The expert's planners for one model of the world and what the stages have asked of them
+    this episode; ``limits`` are the world's action limits, ``dt`` its control period, s."""
 
-    def __init__(self, world, config: ExpertConfig) -> None:
-        self.dt = world.control_dt
+    def __init__(self, model: mujoco.MjModel, limits: ActionLimits, dt: float, config: ExpertConfig) -> None:
+        self.dt = dt
         self.config = config.stages
         self.base_config = config.base_mpc
         """The MPC's limits as configured: paths are planned with these."""
-        limits = world.config.actions
         mpc_config = BaseMPCConfig(**vars(config.base_mpc))
         # the MPC itself never commands more than the world accepts
         mpc_config.max_speed = min(mpc_config.max_speed, limits.base_v[1], -limits.base_v[0])
         mpc_config.max_turn_rate = min(mpc_config.max_turn_rate, limits.base_omega[1], -limits.base_omega[0])
         self.mpc = BaseMPC(mpc_config, self.dt)
         self.scheduler = TaskSpaceScheduler(config.scheduler, self.dt)
-        self.ik = DualArmIK(world.model, config.ik, self.dt)
-        self.home_posture = {arm: np.array(HOME_ARM_POSE[arm], float) for arm in ARMS}
-        """Arm -> (6,) folded joints, rad."""
+        self.ik = DualArmIK(model, config.ik, self.dt)
+        self.home_posture = home_arm_pose("left")
+        """Arm -> (6,) folded joints, rad (the expert plans for a left-hinged door)."""
         self.posture = dict(self.home_posture)
         """Arm -> (6,) the stage's preferred joints, rad (the IK's posture task)."""
         self.weights = {arm: np.ones(3) for arm in ARMS}
@@ -56,7 +58,7 @@ class RobotMotion:
 
     def reset(self, obs: Observation) -> None:
         """Start an episode from the measured (just reset) state: targets where the hands are."""
-        self.home_posture = {arm: np.array(HOME_ARM_POSE[arm], float) for arm in ARMS}
+        self.home_posture = home_arm_pose("left")
         self.ik.reset(obs.qpos)
         self.scheduler.reset({arm: self.ik.tcp_pose(arm) for arm in ARMS}, self.config.lift, obs.grippers)
         self.mpc.reset()
