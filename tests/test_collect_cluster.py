@@ -96,15 +96,27 @@ class TwoNodeCluster:
             )
             if index == 0:
                 time.sleep(3)  # let the head's GCS come up before the second node dials it
+        try:
+            self._wait_for_nodes()
+        except BaseException:
+            self.stop()  # a cluster that did not come up leaves no node running
+            raise
+
+    def _wait_for_nodes(self) -> None:
+        failure = ""
         for _ in range(3):  # on a loaded machine the head's GCS may not answer the first driver in time
-            waited = subprocess.run(
-                [sys.executable, "-c", WAIT_FOR_NODES, self.address, self.dashboard], capture_output=True, text=True,
-                timeout=120,
-            )
+            try:
+                waited = subprocess.run(
+                    [sys.executable, "-c", WAIT_FOR_NODES, self.address, self.dashboard], capture_output=True,
+                    text=True, timeout=120,
+                )
+            except subprocess.TimeoutExpired as timeout:
+                failure = f"no answer within {timeout.timeout:.0f} s"
+                continue
             if waited.returncode == 0:
-                break
-        else:
-            raise AssertionError(f"the two-node cluster did not come up: {waited.stderr[-2000:]}")
+                return
+            failure = waited.stderr[-2000:]
+        raise AssertionError(f"the two-node cluster did not come up: {failure}")
 
     def stop(self) -> None:
         for process in reversed(self.processes):

@@ -38,8 +38,8 @@ def served(request, tmp_path_factory):
         gateway.kill()
 
 
-def _robot_sim(gateway: GatewayProcess, *extra: str) -> dict:
-    args = ["robot", "sim", "--connect", endpoint(gateway.port), "--robot", ROBOT, "--episodes", str(EPISODES),
+def _robot_sim(gateway: GatewayProcess, *extra: str, robot: str = ROBOT) -> dict:
+    args = ["robot", "sim", "--connect", endpoint(gateway.port), "--robot", robot, "--episodes", str(EPISODES),
             "--seed", str(SEED), *[a for o in SIM for a in ("--set", o)], *extra, "--json"]
     done = subprocess.run(doorpass_command(args), env=quiet_env(), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
@@ -67,6 +67,42 @@ def test_stepped_episodes_over_zenoh_are_the_evaluators_in_process_episodes(serv
     latency = summary["latency_ms"]
     assert latency["count"] == sum(o["chunks"] for o in summary["outcomes"]) and latency["p50"] <= latency["p99"]
     assert summary["model"]["name"] == "model"
+
+
+def test_act_with_temporal_ensembling_is_served_an_action_a_step_as_the_evaluator_averages_them(tmp_path):
+    """The gateway keeps the ensemble: every step's request gets the average of every chunk that
+    covers that step, so the stepped episodes over zenoh are the in-process ones exactly."""
+    model = save_tiny_model(tmp_path / "model", "act-state", seed=2)
+    predictor = load_predictor(model)
+    assert predictor.config.temporal_ensemble_coeff is not None
+    robot = "sim-test-act"  # beside the module's gateway for ROBOT
+    gateway = GatewayProcess(model, robot, tmp_path)
+    try:
+        gateway.wait_ready()
+        summary = _robot_sim(gateway, robot=robot)
+        realtime = _robot_sim(gateway, "--realtime", robot=robot)
+        link = RobotLink(robot, SessionConfig(connect=(endpoint(gateway.port),)))
+        link.open(wait_s=30)
+        served_coeff = link.status()["model"]["temporal_ensemble_coeff"]
+        link.close()
+    finally:
+        gateway.kill()
+    assert served_coeff == predictor.config.temporal_ensemble_coeff
+    env = DoorPassEnv("paper", "nominal", tuple(SIM), cameras=())
+    adapter = PolicyAdapter(predictor, env.action_space.low, env.action_space.high)
+    control_hz = env.config.control.control_hz
+    try:
+        expected = [run_policy_episode(env, adapter, SEED, index).to_json() for index in range(EPISODES)]
+    finally:
+        env.close()
+    for outcome, reference in zip(summary["outcomes"], expected, strict=True):
+        keys = [k for k in reference if k != "chunk_seconds"]
+        assert {k: outcome[k] for k in keys} == {k: reference[k] for k in keys}
+        steps = round(reference["seconds"] * control_hz)
+        assert outcome["chunks"] == len(reference["chunk_seconds"]) == steps  # one chunk a step
+    for outcome in realtime["outcomes"]:  # on the wall clock: asked every step, held only at the start
+        steps = round(outcome["seconds"] * control_hz)
+        assert outcome["held_steps"] <= 2 and outcome["chunks"] >= steps - 2, outcome
 
 
 def test_realtime_episodes_run_on_the_wall_clock_and_report_their_latency(served):

@@ -18,6 +18,7 @@ from doorpass.runtime import (
     NoObservationError,
     PolicyAdapter,
     PolicyModeError,
+    TemporalEnsemble,
     TorchPredictor,
     load_for_inference,
     load_predictor,
@@ -164,6 +165,25 @@ def test_act_temporal_ensembling_averages_every_chunk_that_covers_now():
         expected = (weights[:, None] * predictions).sum(0) / weights.sum()
         assert np.allclose(action, expected.numpy(), atol=1e-5)
     assert len(adapter.chunk_seconds) == 5  # a chunk every step
+
+
+def test_a_temporal_ensemble_that_skips_steps_averages_the_chunks_it_was_given():
+    """A served robot's unpredicted steps (advance > 1) drop out: step t averages the chunks
+    predicted at the steps given that cover t, oldest first, with ACT's weights."""
+    coeff, length = 0.3, 5
+    chunks = {t: np.random.default_rng(t).normal(size=(length, 2)).astype(np.float32) for t in (0, 1, 3, 4, 10)}
+    ensemble = TemporalEnsemble(coeff)
+    given = []
+    for t in sorted(chunks):
+        action = ensemble.update(chunks[t], advance=t - given[-1] if given else 1)
+        given.append(t)
+        covering = [s for s in given if t - s < length]  # oldest first
+        weights = np.exp(-coeff * np.arange(len(covering)))
+        expected = sum(w * chunks[s][t - s] for w, s in zip(weights, covering)) / weights.sum()
+        assert np.allclose(action, expected, atol=1e-6), t
+    assert np.array_equal(action, chunks[10][0])  # 6 steps on: nothing earlier covers step 10
+    with pytest.raises(ValueError, match="advance must be at least 1"):
+        ensemble.update(chunks[0], advance=0)
 
 
 def test_load_predictor_picks_the_cached_predictor_for_diffusion_and_the_plain_one_for_act(tmp_path):

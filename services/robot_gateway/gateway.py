@@ -5,7 +5,9 @@ Threads (``docs/gateway.md`` describes the timing):
 * zenoh's receive thread runs :meth:`Gateway._on_sample`: decode, admit (or count the refusal),
   and keep the newest T_o observations taken, never a queue of stale ones;
 * the worker feeds them to the predictor in order and, when the robot asked for a chunk, predicts
-  one for the newest observation and publishes it; it swaps in a newly loaded model between chunks;
+  one for the newest observation and publishes it (T_a actions; for an ACT model with temporal
+  ensembling, the averages from that observation's step on); it swaps in a newly loaded model
+  between chunks;
 * the watchdog publishes a safe stop when observations stop coming or a prediction overruns
   its deadline (whose chunk, when it comes, is dropped);
 * the alias poller (``NAME@ALIAS`` models) loads a version the alias moved to, in the background;
@@ -24,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from doorpass.errors import DoorpassError
+from doorpass.runtime.ensemble import TemporalEnsemble
 from doorpass.services.robot_gateway.intake import ModelInputs, ObservationGate
 from doorpass.services.robot_gateway.models import LoadedModel, ModelError, ModelSource, RegistryUnreachable
 from doorpass.services.robot_gateway.status import GatewayStats
@@ -108,6 +111,12 @@ class Gateway:
         self._history: deque[Observation] = deque()
         """This episode's newest T_o observations (replayed into a model swapped in mid-episode)."""
         self._episode: tuple[int, int] | None = None
+        self._ensemble: TemporalEnsemble | None = None
+        """The served ACT model's temporal ensemble of this episode (``None`` for chunked models)."""
+        self._ensembled_step: int | None = None
+        """Episode step of the newest chunk in the ensemble."""
+        self._ensembled: np.ndarray | None = None
+        """(L, 17) the ensemble's rows sent for that step."""
         self._generator: Any = None
         """The CPU generator of the sampling noise, made with the first model (torch loads late, so
         refusals come before it)."""
@@ -192,6 +201,7 @@ class Gateway:
                     "n_obs_steps": config.n_obs_steps,
                     "horizon": config.horizon,
                     "n_action_steps": config.n_action_steps,
+                    "temporal_ensemble_coeff": getattr(config, "temporal_ensemble_coeff", None),
                 },
                 "model_update": None if self._update is None else dict(self._update),
                 "registry_reachable": self._registry_reachable,
@@ -239,6 +249,9 @@ class Gateway:
         if self._generator is None:
             self._generator = torch.Generator()
         self._model = loaded
+        coeff = getattr(config, "temporal_ensemble_coeff", None)
+        self._ensemble = None if coeff is None else TemporalEnsemble(coeff)
+        self._ensembled_step = None
         self._inputs = ModelInputs.of(config)
         self._limits = self._inputs.limits()
         self._pending = deque(self._pending, maxlen=config.n_obs_steps)
@@ -271,9 +284,8 @@ class Gateway:
                 self._feed(predictor, item.observation)
             if not request:
                 return
-            chunk = predictor.predict(self._generator)
-            start = predictor.config.current_index
-            rows = np.asarray(chunk[start : start + predictor.config.n_action_steps], dtype=np.float32)
+            chunk = predictor.predict(self._generator)[predictor.config.current_index :]
+            rows = self._rows(chunk, newest.observation.episode.step)
             if not np.all(np.isfinite(rows)):
                 raise ValueError("the model returned non-finite actions")
             # Within the sane bounds every robot's limits lie in, so the robot's own clamp decides.
@@ -293,10 +305,27 @@ class Gateway:
             self.stats.latency_s.append(time.perf_counter() - newest.arrival_s)
             self._last_action = rows[-1].copy()
 
+    def _rows(self, chunk: np.ndarray, step: int) -> np.ndarray:
+        """The actions (n, 17) to send for ``chunk`` (L, 17), predicted at episode ``step``: its
+        first T_a; for a temporal ensemble, the average for ``step`` and the averages so far for
+        the steps after it (L rows; the robot asks again at every step, and the chunks of steps it
+        did not ask about are missing from the average)."""
+        if self._ensemble is None:
+            return np.asarray(chunk[: self._model.predictor.config.n_action_steps], dtype=np.float32)
+        if self._ensembled_step is None or step > self._ensembled_step:
+            advance = 1 if self._ensembled_step is None else step - self._ensembled_step
+            now = self._ensemble.update(chunk, advance)
+            self._ensembled = np.vstack([now, self._ensemble.ahead()]).astype(np.float32)
+            self._ensembled_step = step
+        return self._ensembled  # a step asked about again gets the same answer
+
     def _feed(self, predictor, observation: Observation) -> None:
         episode = (observation.session, observation.episode.id)
         if episode != self._episode:
             predictor.reset()
+            if self._ensemble is not None:
+                self._ensemble.reset()
+                self._ensembled_step = None
             self._generator.manual_seed(observation.episode.seed)
             self._history.clear()
             self._episode = episode

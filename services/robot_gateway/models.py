@@ -118,11 +118,6 @@ class ModelSource:
             predictor = load_predictor(folder)
         except DoorpassError as error:
             raise ModelError(f"{label} does not load: {error}") from None
-        if getattr(predictor.config, "temporal_ensemble_coeff", None) is not None:
-            raise ModelError(
-                f"{label} averages a new chunk every step (temporal_ensemble_coeff); the gateway serves "
-                "chunks of n_action_steps: serve a checkpoint whose config sets temporal_ensemble_coeff to null"
-            )
         return LoadedModel(predictor, ModelName(self.spec.name, version, self.spec.alias), source)
 
     def _local(self) -> tuple[Path, str]:

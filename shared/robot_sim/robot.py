@@ -12,6 +12,9 @@ noise with the same number when the episode starts, so stepped episodes repeat `
   in less than the chunk's execution time. A chunk answering observation j gives the actions of
   steps j, j+1, ...; the robot executes those of the steps still ahead. With no action for a step
   it holds (:func:`doorpass.wire.hold_action`).
+
+A model that averages a new chunk every step (ACT's temporal ensembling; the gateway's status says
+so) is asked at every step in both modes, each answer replacing the plan.
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ from doorpass.robot_sim.link import RobotLink, RobotLinkError
 from doorpass.seeding import scene_seed
 from doorpass.sim.outcome import EpisodeEnd
 from doorpass.wire import (
-    ActionChunk, EpisodeMark, Observation, WireError, decode_observation, encode_observation, hold_action,
+    ActionChunk, EpisodeMark, Observation, WireError, asks_every_step, decode_observation, encode_observation,
+    hold_action,
 )
 
 REQUEST_RETRY_S = 1.0
@@ -84,12 +88,16 @@ class SimRobot:
         self._seq = 0
         self.low, self.high = env.action_space.low, env.action_space.high
         self.period_s = 1.0 / env.config.control.control_hz
+        self.every_step = False
+        """The served model averages a new chunk every step: ask at every step (read from the
+        gateway's status at each episode's start)."""
 
     def run_episode(self, evaluation_seed: int, index: int, realtime: bool) -> EpisodeResult:
         """Episode ``index`` of evaluation ``evaluation_seed``."""
         seed = scene_seed(evaluation_seed, index)
         observation, info = self.env.reset(seed=seed)
         self._drain()
+        self.every_step = asks_every_step(self.link.status())
         counters = RobotCounters()
         run = self._realtime if realtime else self._stepped
         info = run(counters, EpisodeMark(index, seed, 0), observation, info)
@@ -102,7 +110,7 @@ class SimRobot:
         step = 0
         while True:
             now = EpisodeMark(mark.id, mark.seed, step)
-            if plan:
+            if plan and not self.every_step:
                 self._publish(now, False, observation, info)
             else:
                 chunk, latency_s = self._request_chunk(now, observation, info)
@@ -188,7 +196,7 @@ class SimRobot:
             left = sum(1 for s in plan if s >= step)
             lead = min(chunk_rows, self._latency_steps(counters.latency_s) + 1)
             expired = outstanding is not None and time.perf_counter() - outstanding[1] > REQUEST_RETRY_S
-            request = (outstanding is None and left <= lead) or expired
+            request = (outstanding is None and (left <= lead or self.every_step)) or expired
             message, sent = self._publish(EpisodeMark(mark.id, mark.seed, step), request, observation, info)
             published[message.seq] = sent
             if request:

@@ -29,19 +29,33 @@ class TemporalEnsemble:
         self._weight_sum = np.zeros(0, np.float32)
         self._count = np.zeros(0, np.float32)
 
-    def update(self, chunk: np.ndarray) -> np.ndarray:
+    def update(self, chunk: np.ndarray, advance: int = 1) -> np.ndarray:
         """Add this step's chunk (L, D_a), row 0 its action for now; return the (D_a,) ensembled
-        action for now. Every chunk must have the same L."""
+        action for now. ``advance``: control steps since the previous chunk (more than 1 where a
+        served robot's steps went unpredicted; the predictions for those steps are dropped). Every
+        chunk must have the same L."""
+        if advance < 1:
+            raise ValueError(f"advance must be at least 1 step, got {advance}")
         chunk = np.asarray(chunk, dtype=np.float32)
         ones = np.ones(len(chunk), np.float32)
-        if self._mean is None:
+        if self._mean is None or advance >= len(chunk):
             mean, weight_sum, count = chunk, ones, ones
         else:
-            weight = np.exp(-self.coeff * self._count).astype(np.float32)
-            total = self._weight_sum + weight
-            overlap = (self._mean * self._weight_sum[:, None] + chunk[:-1] * weight[:, None]) / total[:, None]
-            mean = np.concatenate([overlap, chunk[-1:]])
-            weight_sum = np.concatenate([total, ones[:1]])
-            count = np.concatenate([self._count + 1, ones[:1]])
+            skipped = advance - 1
+            held, held_sum, held_count = self._mean[skipped:], self._weight_sum[skipped:], self._count[skipped:]
+            n = len(held)  # steps this chunk shares with the earlier ones
+            weight = np.exp(-self.coeff * held_count).astype(np.float32)
+            total = held_sum + weight
+            overlap = (held * held_sum[:, None] + chunk[:n] * weight[:, None]) / total[:, None]
+            mean = np.concatenate([overlap, chunk[n:]])
+            weight_sum = np.concatenate([total, ones[n:]])
+            count = np.concatenate([held_count + 1, ones[n:]])
         self._mean, self._weight_sum, self._count = mean[1:], weight_sum[1:], count[1:]
         return mean[0]
+
+    def ahead(self) -> np.ndarray:
+        """(L - 1, D_a) the averages so far for the steps after the newest chunk's (each still
+        without the chunks of those steps)."""
+        if self._mean is None:
+            raise ValueError("the ensemble holds no chunk yet")
+        return self._mean.copy()

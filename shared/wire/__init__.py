@@ -13,6 +13,7 @@ from doorpass.wire.messages import (
     EpisodeMark,
     ModelName,
     Observation,
+    asks_every_step,
     decode_chunk,
     decode_observation,
     decode_status,
@@ -30,7 +31,7 @@ from doorpass.wire.session import (
 
 __all__ = [
     "REASONS", "WireError", "Limits", "hold_action", "RobotKeys", "check_robot_id",
-    "ActionChunk", "Answered", "EpisodeMark", "ModelName", "Observation",
+    "ActionChunk", "Answered", "EpisodeMark", "ModelName", "Observation", "asks_every_step",
     "decode_chunk", "decode_observation", "decode_status", "encode_chunk", "encode_observation", "encode_status",
     "DEFAULT_GATEWAY_ENDPOINT", "SessionConfig", "SessionError", "declare_control_publisher", "open_session",
 ]

@@ -233,6 +233,12 @@ def decode_status(data: bytes, limits: Limits = DEFAULT_LIMITS) -> dict[str, Any
     return frame.header
 
 
+def asks_every_step(status: Mapping[str, Any]) -> bool:
+    """Whether a robot served by the gateway whose status this is asks for a chunk at every step:
+    its model averages a new chunk every step (ACT's temporal ensembling; ``docs/protocol.md``)."""
+    return status.get("model", {}).get("temporal_ensemble_coeff") is not None
+
+
 class _Fields:
     """Typed access to one JSON object's fields; every failure is a :class:`WireError`."""
 
