@@ -7,9 +7,9 @@ arm's, with joints 1, 4 and 6 turning the other way
 image of their left-hinged start (:func:`doorpass.sim.world.home_arm_pose`). So the expert plans
 for the left-hinged twin of the door in front of it (its own model of that twin, for the IK and
 the keypoints) on the reflected observation, and its action, reflected back, is the one for the
-real door. Reflecting a reading: y and yaw change sign, left and right
-swap (arms, hands, fingers), joints 1, 4 and 6 of each arm change sign; angles of the door and the
-lever keep theirs (both doors open at positive angles and press their levers negative).
+real door. Reflecting a reading: y and yaw change sign, left and right swap (arms, hands, fingers),
+joints 1, 4 and 6 of each arm change sign; angles of the door and the lever keep theirs (both doors
+open at positive angles and press their levers negative).
 """
 
 from __future__ import annotations
