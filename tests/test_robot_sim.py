@@ -14,6 +14,7 @@ from doorpass.robot_sim.link import RobotLink, RobotLinkError
 from doorpass.robot_sim.robot import SimRobot
 from doorpass.runtime import PolicyAdapter, load_predictor
 from doorpass.services.evaluator.episodes import run_policy_episode
+from doorpass.sim import load_sim_config
 from doorpass.sim.env import DoorPassEnv
 from doorpass.wire import SessionConfig
 from wire_support import GatewayProcess, doorpass_command, endpoint, quiet_env, save_tiny_model
@@ -23,6 +24,7 @@ SEED = 1_000_000
 EPISODES = 2
 SIM = ["episode.time_limit=3", "images.height=24", "images.width=32"]
 """Short episodes, and frames of the tiny visual model's size."""
+CONTROL_HZ = load_sim_config("paper", SIM).control.control_hz
 
 
 @pytest.fixture(scope="module", params=["state", "diffusion"])
@@ -46,16 +48,20 @@ def _robot_sim(gateway: GatewayProcess, *extra: str, robot: str = ROBOT) -> dict
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def test_stepped_episodes_over_zenoh_are_the_evaluators_in_process_episodes(served):
-    model, gateway = served
-    summary = _robot_sim(gateway)
-    predictor = load_predictor(model)
+def _in_process_episodes(predictor) -> list[dict]:
+    """The evaluator's episodes of ``predictor`` on the robot sim's seeds, as JSON."""
     env = DoorPassEnv("paper", "nominal", tuple(SIM), cameras=tuple(predictor.config.cameras))
     adapter = PolicyAdapter(predictor, env.action_space.low, env.action_space.high)
     try:
-        expected = [run_policy_episode(env, adapter, SEED, index).to_json() for index in range(EPISODES)]
+        return [run_policy_episode(env, adapter, SEED, index).to_json() for index in range(EPISODES)]
     finally:
         env.close()
+
+
+def test_stepped_episodes_over_zenoh_are_the_evaluators_in_process_episodes(served):
+    model, gateway = served
+    summary = _robot_sim(gateway)
+    expected = _in_process_episodes(load_predictor(model))
     for outcome, reference in zip(summary["outcomes"], expected, strict=True):
         keys = [k for k in reference if k != "chunk_seconds"]
         assert {k: outcome[k] for k in keys} == {k: reference[k] for k in keys}
@@ -88,20 +94,14 @@ def test_act_with_temporal_ensembling_is_served_an_action_a_step_as_the_evaluato
     finally:
         gateway.kill()
     assert served_coeff == predictor.config.temporal_ensemble_coeff
-    env = DoorPassEnv("paper", "nominal", tuple(SIM), cameras=())
-    adapter = PolicyAdapter(predictor, env.action_space.low, env.action_space.high)
-    control_hz = env.config.control.control_hz
-    try:
-        expected = [run_policy_episode(env, adapter, SEED, index).to_json() for index in range(EPISODES)]
-    finally:
-        env.close()
+    expected = _in_process_episodes(predictor)
     for outcome, reference in zip(summary["outcomes"], expected, strict=True):
         keys = [k for k in reference if k != "chunk_seconds"]
         assert {k: outcome[k] for k in keys} == {k: reference[k] for k in keys}
-        steps = round(reference["seconds"] * control_hz)
+        steps = round(reference["seconds"] * CONTROL_HZ)
         assert outcome["chunks"] == len(reference["chunk_seconds"]) == steps  # one chunk a step
     for outcome in realtime["outcomes"]:  # on the wall clock: asked every step, held only at the start
-        steps = round(outcome["seconds"] * control_hz)
+        steps = round(outcome["seconds"] * CONTROL_HZ)
         assert outcome["held_steps"] <= 2 and outcome["chunks"] >= steps - 2, outcome
 
 
