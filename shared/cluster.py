@@ -85,8 +85,11 @@ def ray_cluster(address: str | None, num_cpus: int) -> Iterator[str]:
             with _native_stderr_held():
                 context = ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
         else:
+            # "local": a new Ray of our own, even where `ray start` left a cluster on this machine
+            # (a bare ray.init() would join that one and then refuse num_cpus)
             context = ray.init(
-                num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING
+                address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
+                logging_level=logging.WARNING,
             )
     except ray.exceptions.AuthenticationError:
         raise RayConnectionError(

@@ -170,6 +170,33 @@ def test_workers_on_both_nodes_fill_one_store(cluster, tmp_path):
     assert len({store.attrs(key)["collection"]["node_id"] for key in keys}) == 2
 
 
+def test_without_an_address_a_command_starts_its_own_ray_beside_a_running_cluster(cluster, tmp_path):
+    """A cluster that ``ray start`` left on this machine is not joined by a command given no
+    address (Ray itself would join it, and then refuse the local Ray's CPU count)."""
+    from ray.util.state import list_nodes
+
+    ray_tmp = Path(tempfile.mkdtemp(prefix="dpt", dir="/tmp"))  # short: Ray puts sockets in it
+    try:
+        (ray_tmp / "ray").mkdir()
+        (ray_tmp / "ray" / "ray_current_cluster").write_text(cluster.address)  # where ray start leaves it
+        env = dict(os.environ, OMP_NUM_THREADS="1", RAY_TMPDIR=str(ray_tmp))
+        env.pop("RAY_ADDRESS", None)
+        store_path = tmp_path / "local.zarr"
+        run = subprocess.run(
+            [*DOORPASS, "collect", "--store", str(store_path), "--episodes", "1", "--workers", "1", "--seed", "5",
+             "--set", "episode.time_limit=1.0", "--json"],
+            capture_output=True, text=True, timeout=300, env=env,
+        )  # fmt: skip
+    finally:
+        shutil.rmtree(ray_tmp, ignore_errors=True)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert last_json(run.stdout)["written"] == 1
+    store = EpisodeStore.open(store_path)
+    [key] = store.keys() + store.keys("failed")
+    cluster_nodes = {node.node_id for node in list_nodes(address=cluster.dashboard)}
+    assert len(cluster_nodes) == 2 and store.attrs(key)["collection"]["node_id"] not in cluster_nodes
+
+
 def test_a_wrong_token_is_refused_in_one_line(cluster, tmp_path):
     run = subprocess.run(
         [*DOORPASS, "collect", "--store", str(tmp_path / "s.zarr"), "--episodes", "1",
