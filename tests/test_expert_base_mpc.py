@@ -12,10 +12,12 @@ from doorpass.expert.config import BaseMPCConfig
 DT = 0.1
 
 
-def drive(mpc: BaseMPC, pose: np.ndarray, steps: int, config: BaseMPCConfig):
-    """Run the MPC against an exact unicycle (10 substeps); check every command's limits."""
+def drive(mpc: BaseMPC, pose: np.ndarray, steps: int, config: BaseMPCConfig, delay: int = 0):
+    """Run the MPC against an exact unicycle (10 substeps) that executes each command ``delay``
+    steps after it was issued; check every command's limits."""
     previous = np.zeros(2)
     poses = []
+    on_the_way = [np.zeros(2)] * delay
     for _ in range(steps):
         command = mpc.step(pose)
         assert command.solved
@@ -25,6 +27,8 @@ def drive(mpc: BaseMPC, pose: np.ndarray, steps: int, config: BaseMPCConfig):
         assert abs(u[0] - previous[0]) <= config.max_accel * DT + 1e-9
         assert abs(u[1] - previous[1]) <= config.max_turn_accel * DT + 1e-9
         previous = u
+        on_the_way.append(u)
+        u = on_the_way.pop(0)
         for _ in range(10):
             pose = pose + np.array([u[0] * np.cos(pose[2]), u[0] * np.sin(pose[2]), u[1]]) * DT / 10
         poses.append(pose)
@@ -104,3 +108,18 @@ def test_path_of_other_period_is_refused():
     mpc = BaseMPC(BaseMPCConfig(), DT)
     with pytest.raises(ValueError, match="sampled every"):
         mpc.follow(along_polyline(np.array([[0.0, 0.0], [1.0, 0.0]]), 0.3, 0.5, 0.05))
+
+
+@pytest.mark.parametrize("delay", [1, 2])
+def test_a_command_delay_is_planned_for(delay):
+    """A base that executes each command ``delay`` periods late: the MPC told of the delay tracks
+    the drive-through's curve as it tracks without one; one not told overshoots it."""
+    config = BaseMPCConfig()
+    path = along_polyline(np.vstack([curve_onto_line(np.zeros(3), (1.2, 0.3), 0.6, 40), [[2.4, 0.3]]]), 0.3, 0.4, DT)
+    errors = {}
+    for told in (0, delay):
+        mpc = BaseMPC(config, DT, command_delay=told)
+        mpc.follow(path)
+        poses = drive(mpc, np.array([0.0, 0.0, 0.0]), len(path) + 30, config, delay=delay)
+        errors[told] = cross_track(path, poses).max()
+    assert errors[delay] < 0.01 < errors[0]

@@ -9,6 +9,10 @@ time-varying model
     A_k = [[1, 0, -v_r sin(yaw_r) dt], [0, 1, v_r cos(yaw_r) dt], [0, 0, 1]]
     B_k = [[cos(yaw_r) dt, 0], [sin(yaw_r) dt, 0], [0, dt]]
 
+With a command delay of d > 0 control periods (the robot's actuation latency) the commands of the
+last d steps have not run yet when a new one is planned: the error is taken from the pose the
+unicycle reaches from the measured one under them.
+
 Every control step solves one quadratic program over the horizon N: a tracking cost on ``e``, an
 effort cost on ``du``, hard limits on ``u`` and on its change per step. The constraint matrix keeps
 one sparsity pattern for the whole run (entries that happen to be zero, such as ``sin(yaw_r) = 0``,
@@ -17,6 +21,7 @@ stay as explicit zeros) so that ``update(Ax=...)`` can refresh it and the solver
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,16 +53,20 @@ class BaseCommand:
 class BaseMPC:
     """Tracks :class:`ReferencePath` objects with a warm-started OSQP problem of fixed sparsity."""
 
-    def __init__(self, config: BaseMPCConfig, dt: float) -> None:
+    def __init__(self, config: BaseMPCConfig, dt: float, command_delay: int = 0) -> None:
         self.config = config
         self.dt = dt
+        self.command_delay = command_delay
+        """Control periods between a command and its execution."""
         n = config.horizon
         self._n = n
         self._nz = NX * (n + 1) + NU * n
         self._u_prev = np.zeros(NU)
+        self._pending: deque[np.ndarray] = deque()
+        """The last ``command_delay`` commands, oldest first: issued, not yet executed."""
         self._path: ReferencePath | None = None
         self._progress = 0
-        self._build()
+        self.reset()
 
     # -- problem structure -------------------------------------------------------------------
     def _x(self, k: int) -> int:
@@ -176,10 +185,26 @@ class BaseMPC:
         self._path = None
         self._progress = 0
         self._u_prev = np.asarray(last_command, dtype=float)
+        delay = self.command_delay
+        self._pending = deque([self._u_prev.copy() for _ in range(delay)], maxlen=delay)
         self._build()
 
     def step(self, pose: np.ndarray) -> BaseCommand:
-        """Command for the base at ``pose`` (x, y, yaw); brakes to rest when no path is set."""
+        """Command for the base measured at ``pose`` (x, y, yaw); brakes to rest when no path is set."""
+        command = self._command(self._predicted(pose))
+        if self._pending.maxlen:
+            self._pending.append(np.array([command.v, command.omega]))
+        return command
+
+    def _predicted(self, pose: np.ndarray) -> np.ndarray:
+        """``pose`` carried forward through the commands still on their way, ``dt`` each."""
+        x, y, yaw = (float(value) for value in pose[:3])
+        for v, omega in self._pending:
+            x, y = x + v * np.cos(yaw) * self.dt, y + v * np.sin(yaw) * self.dt
+            yaw += omega * self.dt
+        return np.array([x, y, yaw])
+
+    def _command(self, pose: np.ndarray) -> BaseCommand:
         if self._path is None:
             return self._brake(0.0)
         ref = self._path.window(self._progress, self._n + 1)

@@ -139,6 +139,11 @@ class DoorWorld:
         self.actuation.apply(self.sensors.command(clamped))
         return clamped
 
+    @property
+    def command_delay(self) -> int:
+        """Control periods between :meth:`apply_action` and the command's execution (0: sensors off)."""
+        return self.config.sensors.action_delay if self.config.sensors.enabled else 0
+
     def action_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """(low, high), each (17,) in ``ACTION_NAMES`` order."""
         return self.actuation.action_limits()

@@ -92,7 +92,7 @@ class DoorExpert:
         geometry, model = twin.geometry, twin.model
         self.config = config = fit_to_door(config, geometry)
         self.dt = world.control_dt
-        self.motion = RobotMotion(model, world.config.actions, self.dt, config)
+        self.motion = RobotMotion(model, world.config.actions, self.dt, config, world.command_delay)
         keypoints = DoorKeypoints(DoorModel(model), config.stages)
         context = StageContext(self.motion, keypoints, config.stages, world.config.door)
         self.stages: dict[str, Stage] = {stage.name: stage(context) for stage, _ in TRANSITIONS}

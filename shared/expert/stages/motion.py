@@ -29,9 +29,12 @@ OPEN, CLOSED = 0.0, 1.0
 
 class RobotMotion:
     """The expert's planners for one model of the world and what the stages have asked of them
-    this episode; ``limits`` are the world's action limits, ``dt`` its control period, s."""
+    this episode; ``limits`` are the world's action limits, ``dt`` its control period, s, and
+    ``command_delay`` the control periods its commands take to be executed."""
 
-    def __init__(self, model: mujoco.MjModel, limits: ActionLimits, dt: float, config: ExpertConfig) -> None:
+    def __init__(
+        self, model: mujoco.MjModel, limits: ActionLimits, dt: float, config: ExpertConfig, command_delay: int = 0
+    ) -> None:
         self.dt = dt
         self.config = config.stages
         self.base_config = config.base_mpc
@@ -40,7 +43,7 @@ class RobotMotion:
         # the MPC itself never commands more than the world accepts
         mpc_config.max_speed = min(mpc_config.max_speed, limits.base_v[1], -limits.base_v[0])
         mpc_config.max_turn_rate = min(mpc_config.max_turn_rate, limits.base_omega[1], -limits.base_omega[0])
-        self.mpc = BaseMPC(mpc_config, self.dt)
+        self.mpc = BaseMPC(mpc_config, self.dt, command_delay)
         self.scheduler = TaskSpaceScheduler(config.scheduler, self.dt)
         self.ik = DualArmIK(model, config.ik, self.dt)
         self.home_posture = home_arm_pose("left")
