@@ -18,6 +18,9 @@ NOMINAL_SEED = 777
 """Collection seed of the nominal episodes here, one the expert was never tuned on."""
 DISTURBANCE_SEED = 999
 """... of the disturbance episodes (episode 0: pushed shut while pulled open, at 10.6 s)."""
+HARD_PUSH = "disturbance.force=[160, 200]"
+"""A push the grasp cannot hold against: the scenario's own 40-80 N no longer tears the lever out
+of the pads (episodes 0-3 of ``DISTURBANCE_SEED`` hold on through it)."""
 
 
 def stage_names(episode) -> list[str]:
@@ -81,10 +84,14 @@ def test_unreachable_handle_is_a_reported_failure():
     assert episode.steps < 300  # reported as soon as it is known, no waiting for the time limit
 
 
-def test_door_pushed_shut_sends_the_expert_back(runner):
-    """The disturbance scenario pushes the door shut while it is pulled open: the expert notices,
-    lets go, and starts again from the approach instead of carrying on."""
-    episode = runner.run("paper", "disturbance", DISTURBANCE_SEED, 0, render=False)
+def test_door_pushed_shut_sends_the_expert_back():
+    """A push shuts the door while it is pulled open and tears the lever out of the hand: the
+    expert notices, lets go, and starts again from the approach instead of carrying on."""
+    runner = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=30", HARD_PUSH]))
+    try:
+        episode = runner.run("paper", "disturbance", DISTURBANCE_SEED, 0, render=False)
+    finally:
+        runner.close()
     stats = episode.meta.stats
     assert stats["push_started"] is not None
     assert stats["recoveries"] >= 1
@@ -99,7 +106,7 @@ def test_too_many_recoveries_end_the_episode():
     """With no recovery allowed, the first door pushed shut fails the episode where it happened."""
     config = ExpertConfig()
     config.stages.max_recoveries = 0
-    runner = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=30"]), config)
+    runner = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=30", HARD_PUSH]), config)
     try:
         episode = runner.run("paper", "disturbance", DISTURBANCE_SEED, 0, render=False)
     finally:

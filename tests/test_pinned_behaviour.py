@@ -31,6 +31,11 @@ It was recorded again when the drive through came to follow a smooth curve onto 
 instead of a polyline with corners (the same 417 steps and stages, ``clear`` one step sooner, the
 largest contact force 334 N instead of 423 N); the two collected episodes then took the MjSpec
 model's last-digit changes too (their lateral slip moved by 3e-9 m/s), the training step did not.
+It was recorded again when the gripper's servo came to squeeze with twice the force (160 N limit,
+so 80 N on each pad, the stiffness doubled) and MuJoCo's no-slip solver came to run after each
+step: the same stages, each of the last three one or two steps sooner, 415 steps instead of 417,
+the largest contact force 498 N instead of 334 N (the leaf landing on the robot in the drive
+through); the two collected episodes' lateral slip moved by 1e-9 m/s, the training step did not.
 
 Record the reference again, when a change of behaviour is intended, with
 ``python tests/test_pinned_behaviour.py --record`` (and say in the commit what changed).

@@ -156,3 +156,46 @@ def test_right_hand_reaches_the_grip_frame_from_the_papers_start_distances(world
     grip = world.data.site(names.HANDLE_GRIP_SITE)
     # _solve_ik fails the test unless the TCP reaches the grip frame within 1 mm / 1 mrad
     _solve_ik(world, "right", grip.xpos.copy(), grip.xmat.reshape(3, 3).copy(), with_lift=True)
+
+
+def _pad_forces(world: DoorWorld) -> list[float]:
+    """Normal force of each right pad on the lever, N."""
+    m, d = world.model, world.data
+    lever = m.geom(names.HANDLE_GEOM).id
+    forces = []
+    wrench = np.zeros(6)
+    for pad in (m.geom(g).id for g in names.pad_geoms("right")):
+        total = 0.0
+        for i in range(d.ncon):
+            if {d.contact[i].geom1, d.contact[i].geom2} == {pad, lever}:
+                mujoco.mj_contactForce(m, d, i, wrench)
+                total += wrench[0]
+        forces.append(total)
+    return forces
+
+
+def test_each_pad_squeezes_the_lever_with_the_grip_force(world):
+    _grasp_handle(world)
+    forces = _pad_forces(world)
+    assert all(40.0 < f < 65.0 for f in forces), forces  # about 50 N each (robot_spec.FINGER_KP)
+
+
+def test_a_size_4_closer_drags_no_lever_out_of_the_pads():
+    """The heaviest closer the expert is rated for pulls on the held lever while the base backs
+    away: the lever stays where the pads hold it (MuJoCo's soft contacts crept here, 8 mm/s)."""
+    world = DoorWorld(load_sim_config("closer", ["closer.sizes=[4, 4]", "randomization.start_pose=false"]))
+    try:
+        pos, mat = _grasp_handle(world)
+        _press_handle(world, pos, mat, -0.75)
+        assert not world.latched()
+        grip = world.data.site(names.HANDLE_GRIP_SITE)
+        tcp = world.data.site(names.tcp_site("right"))
+        _command(world, {}, base_v=-0.12)
+        drift = []
+        for _ in range(int(round(2.5 / world.control_dt))):
+            world.step()
+            drift.append(float(np.linalg.norm(tcp.xpos - grip.xpos)))
+        assert world.door_angle() > 0.15  # the heavy door came along
+        assert max(drift) < 0.015, f"the lever slid {max(drift) * 1000:.0f} mm in the pads"
+    finally:
+        world.close()

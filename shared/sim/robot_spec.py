@@ -88,12 +88,15 @@ ARM_MOUNT_YAW = 0.35
 """Each arm's base points forward and this much outward, rad: z of the arm base is horizontal."""
 FINGER_TRAVEL = 0.04
 """Opening of each finger from closed to fully open, m."""
-FINGER_FORCE = 80.0
-"""Force limit of the gripper's servo, N (the squeeze on the pads)."""
+GRIPPER_SERVO_FORCE = 160.0
+"""Force limit of the gripper's servo, N. It drives finger a, and finger b's linkage pushes back on
+it through a held object, so it carries both pads' squeeze: at most 80 N on each pad."""
 FINGER_SPEED = 0.1
 """Finger speed limit, m/s (enforced on the servo target by the world): 0.4 s from open to shut."""
-FINGER_KP = 6000.0
-"""Gripper servo stiffness, N/m: the squeeze saturates at FINGER_FORCE 13 mm before shut."""
+FINGER_KP = 12000.0
+"""Gripper servo stiffness, N/m: the squeeze on each pad grows 6 N per mm the fingers are held
+short of shut, up to the limit 13 mm before; the 22 mm lever holds them about 8 mm short, so the
+pads squeeze it with about 50 N each."""
 TCP_OFFSET = 0.085
 """Distance from the arm flange to the tool-centre point along the flange z, m."""
 HEAD_CAMERA_TILT = 0.55
@@ -261,7 +264,7 @@ def _add_actuators(spec: mujoco.MjSpec) -> None:
             limit = joint_spec.limit
             servos.append((name, name, joint_spec.kp, joint_spec.kv, (-limit, limit), joint_spec.effort))
         finger = names.finger_joints(arm)[0]
-        servos.append((names.gripper_actuator(arm), finger, FINGER_KP, 0.0, (0, FINGER_TRAVEL), FINGER_FORCE))
+        servos.append((names.gripper_actuator(arm), finger, FINGER_KP, 0.0, (0, FINGER_TRAVEL), GRIPPER_SERVO_FORCE))
     for name, target, kp, kv, ctrl, force in servos:
         servo = spec.add_actuator(name=name, trntype=joint, target=target, ctrlrange=ctrl, forcerange=(-force, force))
         servo.set_to_position(kp=kp, kv=kv)

@@ -20,6 +20,10 @@ from doorpass.sim.door_spec import add_door, add_latch, add_wall
 from doorpass.sim.robot_spec import add_robot
 from doorpass.sim.scene import NOMINAL_COLORS
 
+NOSLIP_ITERATIONS = 10
+"""Iterations of MuJoCo's no-slip solver after the main one. MuJoCo's soft contacts otherwise creep
+under a steady tangential load: a lever held by the pads while a closer pulls the door back slid
+out of them at about 8 mm/s, well inside the friction cone."""
 OVERVIEW_POS = (-2.3, -1.9, 2.3)
 OVERVIEW_TARGET = (-0.3, 0.1, 0.8)
 
@@ -70,7 +74,7 @@ def _settings_xml(config: SimConfig) -> str:
 <mujoco model="doorpass">
   <compiler angle="radian" eulerseq="XYZ" autolimits="true"/>
   <option timestep="{config.control.physics_dt}" integrator="implicitfast" cone="elliptic" impratio="5"
-          gravity="0 0 -9.81"/>
+          noslip_iterations="{NOSLIP_ITERATIONS}" gravity="0 0 -9.81"/>
   <visual>
     <quality offsamples="0" shadowsize="512" numslices="12" numstacks="6" numquads="1"/>
     <global offwidth="{max(images.width, images.video_width)}" offheight="{max(images.height, images.video_height)}"/>
