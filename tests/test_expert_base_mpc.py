@@ -19,7 +19,7 @@ def drive(mpc: BaseMPC, pose: np.ndarray, steps: int, config: BaseMPCConfig, del
     poses = []
     on_the_way = [np.zeros(2)] * delay
     for _ in range(steps):
-        command = mpc.step(pose)
+        command = mpc.step(mpc.predicted(pose))  # as the expert plans: for when the command runs
         assert command.solved
         u = np.array([command.v, command.omega])
         assert abs(u[0]) <= config.max_speed + 1e-9
@@ -112,8 +112,9 @@ def test_path_of_other_period_is_refused():
 
 @pytest.mark.parametrize("delay", [1, 2])
 def test_a_command_delay_is_planned_for(delay):
-    """A base that executes each command ``delay`` periods late: the MPC told of the delay tracks
-    the drive-through's curve as it tracks without one; one not told overshoots it."""
+    """A base that executes each command ``delay`` periods late: the MPC told of the delay (planning
+    from the predicted pose) tracks the drive-through's curve as it tracks without one; one not told
+    overshoots it."""
     config = BaseMPCConfig()
     path = along_polyline(np.vstack([curve_onto_line(np.zeros(3), (1.2, 0.3), 0.6, 40), [[2.4, 0.3]]]), 0.3, 0.4, DT)
     errors = {}

@@ -172,3 +172,29 @@ def test_rendered_episode_has_every_camera():
     assert (meta.collection_seed, meta.index, meta.preset, meta.scenario) == (NOMINAL_SEED, 2, "paper", "nominal")
     assert meta.failure == "approach: time limit of 1 s" and not meta.success
     assert {"joint_limit_events", "collision_events", "max_lateral_slip", "max_door_angle"} <= set(meta.stats)
+
+
+def test_the_expert_plans_where_the_base_will_be_when_its_delayed_command_runs():
+    """With commands executed two periods late, the expert's MPC holds the two base commands on
+    their way, and the pose the plan starts from is the measured one carried through them."""
+    world = DoorWorld(load_sim_config("paper", ["sensors.enabled=true", "sensors.action_delay=2"]))
+    try:
+        world.reset(draw_scene(world.config, scene_seed(NOMINAL_SEED, 0)))
+        expert = DoorExpert(world, ExpertConfig())
+        expert.reset()
+        assert world.command_delay == expert.motion.mpc.command_delay == 2
+        issued = []
+        while len(issued) < 150 and (len(issued) < 2 or abs(issued[-1][0]) < 0.1):  # until the base drives
+            action = expert.act()
+            issued.append(action[:2].copy())
+            world.apply_action(action)
+            world.step()
+        measured = expert.observe().base_pose
+        dt = world.control_dt
+        x, y, yaw = measured
+        for v, omega in issued[-2:]:
+            x, y, yaw = x + v * np.cos(yaw) * dt, y + v * np.sin(yaw) * dt, yaw + omega * dt
+        assert abs(issued[-1][0]) >= 0.1  # moving, so the prediction differs from the measurement
+        np.testing.assert_allclose(expert.motion.mpc.predicted(measured), [x, y, yaw], atol=1e-9)
+    finally:
+        world.close()

@@ -10,8 +10,9 @@ time-varying model
     B_k = [[cos(yaw_r) dt, 0], [sin(yaw_r) dt, 0], [0, dt]]
 
 With a command delay of d > 0 control periods (the robot's actuation latency) the commands of the
-last d steps have not run yet when a new one is planned: the error is taken from the pose the
-unicycle reaches from the measured one under them.
+last d steps have not run yet when a new one is planned: :meth:`BaseMPC.predicted` gives the pose
+the unicycle reaches under them from the measured one, and the expert plans (this MPC included)
+from that pose.
 
 Every control step solves one quadratic program over the horizon N: a tracking cost on ``e``, an
 effort cost on ``du``, hard limits on ``u`` and on its change per step. The constraint matrix keeps
@@ -190,14 +191,16 @@ class BaseMPC:
         self._build()
 
     def step(self, pose: np.ndarray) -> BaseCommand:
-        """Command for the base measured at ``pose`` (x, y, yaw); brakes to rest when no path is set."""
-        command = self._command(self._predicted(pose))
+        """Command for the base at ``pose`` (x, y, yaw) when the command is executed (with a command
+        delay: :meth:`predicted`); brakes to rest when no path is set."""
+        command = self._command(pose)
         if self._pending.maxlen:
             self._pending.append(np.array([command.v, command.omega]))
         return command
 
-    def _predicted(self, pose: np.ndarray) -> np.ndarray:
-        """``pose`` carried forward through the commands still on their way, ``dt`` each."""
+    def predicted(self, pose: np.ndarray) -> np.ndarray:
+        """Measured ``pose`` (3,) carried forward through the commands still on their way, ``dt`` each:
+        where the base will be when the next command runs (``pose`` itself without a delay)."""
         x, y, yaw = (float(value) for value in pose[:3])
         for v, omega in self._pending:
             x, y = x + v * np.cos(yaw) * self.dt, y + v * np.sin(yaw) * self.dt

@@ -33,6 +33,8 @@ as do more than ``max_recoveries`` recoveries. ``act`` never raises for any of t
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 
 import numpy as np
@@ -156,6 +158,8 @@ class DoorExpert:
         """The action (17,) for this control step, in ``ACTION_NAMES`` order."""
         started = time.perf_counter()
         obs = self.observe()
+        if self.motion.mpc.command_delay:  # plan for the moment the command runs
+            obs = dataclasses.replace(obs, base_pose=self.motion.mpc.predicted(obs.base_pose))
         if not self.done and self.failure is None:
             try:
                 self._advance(obs)
