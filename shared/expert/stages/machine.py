@@ -34,7 +34,6 @@ as do more than ``max_recoveries`` recoveries. ``act`` never raises for any of t
 from __future__ import annotations
 
 import dataclasses
-
 import time
 
 import numpy as np
