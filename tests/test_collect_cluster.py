@@ -28,7 +28,7 @@ import pytest
 from mlflow import MlflowClient
 
 from doorpass.data import EpisodeStore, episode_key
-from train_support import STATE_TINY, sets, write_store
+from train_support import STATE_TINY, run_here, sets, write_store
 
 pytestmark = pytest.mark.slow
 
@@ -245,13 +245,13 @@ def test_the_evaluator_service_runs_as_a_ray_job_on_the_cluster(cluster, tmp_pat
     checkpoint with actors on the cluster, and records it in MLflow."""
     from mlflow import MlflowClient
 
-    from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
+    from train_support import STATE_TINY, sets, write_store
 
     store = write_store(tmp_path / "store.zarr", episodes=2)
     tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     train = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
              "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
-    run_id = summary_of(run_cli(train, tracking_uri, tmp_path))["run_id"]
+    run_id = run_here(train, tracking_uri, tmp_path)["run_id"]
     submitted = doorpass(
         "jobs", "submit", "--address", cluster.dashboard, "--json",
         "evaluator", "serve", "--once", "--episodes", "2", "--workers", "2", "--seed", "9",

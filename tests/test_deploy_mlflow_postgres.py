@@ -34,7 +34,7 @@ import pytest
 
 from doorpass.cli import main
 from mlflow_support import wait_healthy
-from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
+from train_support import STATE_TINY, run_here, sets, write_store
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy" / "mlflow"
 VENV_BIN = str(Path(sys.executable).parent)
@@ -217,7 +217,7 @@ def test_a_run_its_evaluation_and_its_promotion_live_on_the_team_server(ray_sess
     store = write_store(folder / "store.zarr", episodes=2)
     train = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
              "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
-    run_id = summary_of(run_cli(train, url, folder))["run_id"]
+    run_id = run_here(train, url, folder)["run_id"]
 
     code = main(["eval", "--run", run_id, "--episodes", "1", "--seed", "82", *SHORT, "--tracking-uri", url, "--json"])
     out, err = capsys.readouterr()

@@ -16,7 +16,7 @@ from doorpass.cli import main
 from doorpass.seeding import EVALUATION_SEED_DEFAULT
 from doorpass.services.evaluator.records import scored_tag
 from doorpass.tracking import COLLECTION_SEEDS_TAG, LAST_STEP_TAG
-from train_support import STATE_TINY, VISUAL_TINY, run_cli, sets, summary_of, write_store
+from train_support import STATE_TINY, VISUAL_TINY, run_here, sets, write_store
 
 SHORT = ["--set", "episode.time_limit=2.0"]
 """Evaluation episodes of 20 control steps: enough to exercise the loop, quick on two cores."""
@@ -29,7 +29,7 @@ def tiny_run(tmp_path_factory, new_mlflow_db):
     tracking_uri = f"sqlite:///{new_mlflow_db(folder)}"
     args = ["train", "--store", str(store), "--config", "state", "--steps", "4", "--checkpoint-every", "2",
             "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
-    summary = summary_of(run_cli(args, tracking_uri, folder))
+    summary = run_here(args, tracking_uri, folder)
     return summary["run_id"], tracking_uri, folder
 
 
@@ -168,7 +168,7 @@ def test_a_checkpoint_whose_cameras_the_preset_does_not_render_is_refused(ray_se
     tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     args = ["train", "--store", str(store), "--config", "cpu-small", "--steps", "2", "--batch-size", "4",
             *sets(VISUAL_TINY)]  # fmt: skip
-    run_id = summary_of(run_cli(args, tracking_uri, tmp_path))["run_id"]
+    run_id = run_here(args, tracking_uri, tmp_path)["run_id"]
     code, out, err = _eval(capsys, tracking_uri, "--run", run_id, *SHORT)
     assert code == 2 and out == ""
     assert "does not fit sim preset 'paper'" in err and "gives 180x240 frames" in err, err

@@ -19,7 +19,7 @@ from mlflow import MlflowClient
 
 from doorpass.services.evaluator.records import scored_tag
 from doorpass.tracking import LAST_STEP_TAG, experiment_id
-from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
+from train_support import STATE_TINY, run_here, sets, write_store
 
 SERVE = ["evaluator", "serve", "--episodes", "1", "--workers", "1", "--seed", "77", "--set", "episode.time_limit=1.0"]
 KEY = "nominal/seed_77"
@@ -54,7 +54,7 @@ def test_serve_scores_each_new_checkpoint_once_across_restarts_and_records_what_
     try:
         train = ["train", "--store", str(store), "--config", "state", "--steps", "4", "--checkpoint-every", "2",
                  "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
-        run_id = summary_of(run_cli(train, tracking_uri, tmp_path))["run_id"]
+        run_id = run_here(train, tracking_uri, tmp_path)["run_id"]
         deadline = time.monotonic() + 480
         while time.monotonic() < deadline:
             records = _records(client, run_id, [2, 4])
@@ -98,7 +98,7 @@ def test_sigterm_stops_between_episodes_and_releases_the_checkpoint_unscored(tmp
     tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     train = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
              "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
-    run_id = summary_of(run_cli(train, tracking_uri, tmp_path))["run_id"]
+    run_id = run_here(train, tracking_uri, tmp_path)["run_id"]
     client = MlflowClient(tracking_uri)
     server = _serve(tracking_uri, tmp_path, "--once", "--episodes", "50")
     try:

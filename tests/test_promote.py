@@ -12,7 +12,7 @@ import pytest
 from mlflow import MlflowClient
 
 from doorpass.cli import main
-from train_support import STATE_TINY, run_cli, sets, summary_of, write_store
+from train_support import STATE_TINY, run_here, sets, write_store
 
 SHORT = ["--set", "episode.time_limit=2.0"]
 """Episodes of 20 control steps: the loop runs, nothing passes the door."""
@@ -25,7 +25,7 @@ def tiny_run(tmp_path_factory, new_mlflow_db):
     tracking_uri = f"sqlite:///{new_mlflow_db(folder)}"
     args = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
             "--batch-size", "8", *sets(STATE_TINY)]  # fmt: skip
-    summary = summary_of(run_cli(args, tracking_uri, folder))
+    summary = run_here(args, tracking_uri, folder)
     return summary["run_id"], tracking_uri, folder
 
 

@@ -3,6 +3,8 @@ small-config command lines, and reading runs back from MLflow."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import subprocess
@@ -56,6 +58,19 @@ def run_cli(args: list[str], tracking_uri: str, cwd: Path, timeout: float = 180)
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     command = [sys.executable, "-m", "doorpass.cli", *args, "--tracking-uri", tracking_uri, "--json"]
     return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def run_here(args: list[str], tracking_uri: str, cwd: Path) -> dict:
+    """``doorpass ARGS --tracking-uri URI --json`` in this process, in ``cwd`` (its ``work/``
+    folder goes there): the JSON summary. For commands a test only needs the result of; it saves
+    the seconds a new process spends importing torch and MLflow."""
+    from doorpass.cli import main
+
+    printed = io.StringIO()
+    with contextlib.chdir(cwd), contextlib.redirect_stdout(printed):
+        code = main([*args, "--tracking-uri", tracking_uri, "--json"])
+    assert code == 0, f"doorpass {' '.join(args)} exited {code}"
+    return json.loads(printed.getvalue().strip().splitlines()[-1])
 
 
 def summary_of(process: subprocess.CompletedProcess) -> dict:
