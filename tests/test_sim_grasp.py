@@ -60,20 +60,25 @@ def _run(world: DoorWorld, seconds: float) -> None:
         world.step()
 
 
+def _pad_forces(world: DoorWorld) -> list[float]:
+    """Normal force of each right pad on the lever, N."""
+    m, d = world.model, world.data
+    lever = m.geom(names.HANDLE_GEOM).id
+    forces = []
+    wrench = np.zeros(6)
+    for pad in (m.geom(g).id for g in names.pad_geoms("right")):
+        total = 0.0
+        for i in range(d.ncon):
+            if {d.contact[i].geom1, d.contact[i].geom2} == {pad, lever}:
+                mujoco.mj_contactForce(m, d, i, wrench)
+                total += wrench[0]
+        forces.append(total)
+    return forces
+
+
 def _finger_handle_force(world: DoorWorld) -> float:
     """Total normal force between the right fingers and the handle lever, N."""
-    m, d = world.model, world.data
-    fingers = {m.body(b).id for b in names.finger_bodies("right")}
-    lever = m.geom(names.HANDLE_GEOM).id
-    total = 0.0
-    wrench = np.zeros(6)
-    for i in range(d.ncon):
-        contact = d.contact[i]
-        bodies = {m.geom_bodyid[contact.geom1], m.geom_bodyid[contact.geom2]}
-        if lever in (contact.geom1, contact.geom2) and bodies & fingers:
-            mujoco.mj_contactForce(m, d, i, wrench)
-            total += wrench[0]
-    return total
+    return sum(_pad_forces(world))
 
 
 def _grasp_handle(world: DoorWorld) -> tuple[np.ndarray, np.ndarray]:
@@ -156,22 +161,6 @@ def test_right_hand_reaches_the_grip_frame_from_the_papers_start_distances(world
     grip = world.data.site(names.HANDLE_GRIP_SITE)
     # _solve_ik fails the test unless the TCP reaches the grip frame within 1 mm / 1 mrad
     _solve_ik(world, "right", grip.xpos.copy(), grip.xmat.reshape(3, 3).copy(), with_lift=True)
-
-
-def _pad_forces(world: DoorWorld) -> list[float]:
-    """Normal force of each right pad on the lever, N."""
-    m, d = world.model, world.data
-    lever = m.geom(names.HANDLE_GEOM).id
-    forces = []
-    wrench = np.zeros(6)
-    for pad in (m.geom(g).id for g in names.pad_geoms("right")):
-        total = 0.0
-        for i in range(d.ncon):
-            if {d.contact[i].geom1, d.contact[i].geom2} == {pad, lever}:
-                mujoco.mj_contactForce(m, d, i, wrench)
-                total += wrench[0]
-        forces.append(total)
-    return forces
 
 
 def test_each_pad_squeezes_the_lever_with_the_grip_force(world):
