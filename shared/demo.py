@@ -21,12 +21,17 @@ from typing import Any
 
 from doorpass.commandline import add_common, non_negative_float, non_negative_int, positive_int
 from doorpass.errors import DoorpassError
+from doorpass.services.trainer.config import load_train_config, resolve_policy_config
+from doorpass.sim.config import load_sim_config
 from doorpass.tracking import ui_page
 
 DEMO_MODEL_NAME = "doorpass-demo"
 """Registered model the demo promotes and serves."""
 MLFLOW_UI_URL = "http://127.0.0.1:5000"
 """Where ``mlflow ui`` serves by default."""
+CAMERALESS_FRAMES = (24, 32)
+"""(height, width) of the frames the demo collects when its training preset reads no camera (the
+``state`` preset): the store keeps small frames, so rollouts are not spent rendering."""
 STAGES = ("collect", "dataset", "train", "eval", "promote", "gateway", "robot")
 """The demo's stages in order: the first word of each sub-command it runs."""
 
@@ -47,10 +52,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     parser.add_argument("--workdir", default="work/demo", help="where the demo writes (default: work/demo)")
-    parser.add_argument("--episodes", type=positive_int, default=24, help="expert episodes (default: 24)")
+    parser.add_argument(
+        "--preset", default="demo",
+        help="sim preset of every stage (default: demo, the paper's scenes from one start pose)",
+    )
+    parser.add_argument("--episodes", type=positive_int, default=48, help="expert episodes (default: 48)")
     parser.add_argument("--workers", type=positive_int, default=2, help="rollout workers (default: 2)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="collection seed (default: 0)")
-    parser.add_argument("--train-steps", type=positive_int, default=2000, help="training steps (default: 2000)")
+    parser.add_argument(
+        "--action-noise", type=non_negative_float, default=1.0,
+        help="collect's --action-noise: perturbed rollouts that show the expert recovering (default: 1)",
+    )
+    parser.add_argument("--train-steps", type=positive_int, default=3000, help="training steps (default: 3000)")
     parser.add_argument("--config", default="state", help="train preset (default: state)")
     parser.add_argument(
         "--eval-episodes", type=positive_int, default=4,
@@ -66,14 +79,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     started = time.perf_counter()
+    load_sim_config(args.preset)  # an unknown preset is refused before anything is written
+    frame_size = _frame_size(args.config)
     workdir = Path(args.workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     store = workdir / "demos.zarr"
     tracking_uri = f"sqlite:///{workdir / 'mlflow.db'}"
     episodes = str(args.eval_episodes)
+    preset = ["--preset", args.preset]
     collected = _stage(
-        "collect", "--store", str(store), "--episodes", str(args.episodes),
-        "--workers", str(args.workers), "--seed", str(args.seed),
+        "collect", "--store", str(store), "--episodes", str(args.episodes), "--workers", str(args.workers),
+        "--seed", str(args.seed), *preset, "--action-noise", str(args.action_noise), *frame_size,
     )
     dataset = _stage("dataset", "info", "--store", str(store))
     trained = _stage(
@@ -81,12 +97,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "--checkpoint-every", str(args.train_steps), "--tracking-uri", tracking_uri,
     )
     evaluated = _stage(
-        "eval", "--run", trained["run_id"], "--episodes", episodes, "--workers", str(args.workers),
+        "eval", "--run", trained["run_id"], "--episodes", episodes, "--workers", str(args.workers), *preset,
         "--tracking-uri", tracking_uri,
     )
     promoted = _stage(
         "promote", "--run", trained["run_id"], "--name", DEMO_MODEL_NAME, "--min-success", str(args.min_success),
-        "--episodes", episodes, "--workers", str(args.workers), "--tracking-uri", tracking_uri,
+        "--episodes", episodes, "--workers", str(args.workers), *preset, "--tracking-uri", tracking_uri,
     )
     robot = "demo-robot"
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
@@ -94,17 +110,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "gateway", "serve", "--model", f"{DEMO_MODEL_NAME}@{promoted['alias']}", "--robot", robot,
         "--listen", endpoint, "--tracking-uri", tracking_uri,
     ) as gateway:
-        driven = _stage("robot", "sim", "--connect", endpoint, "--robot", robot, "--episodes", episodes)
+        driven = _stage("robot", "sim", "--connect", endpoint, "--robot", robot, "--episodes", episodes, *preset)
     served = gateway.summary
     print(
         f"demo: over zenoh the promoted model (version {promoted['version']}, {promoted['precision']}) passed "
-        f"the door in {driven['successes']} of {driven['episodes']} simulated episodes "
+        f"the door in {driven['successes']} of {driven['episodes']} simulated '{args.preset}' episodes "
         f"(in process: {evaluated['successes']} of {evaluated['episodes']}); browse the runs and the "
         f"registry with: mlflow ui --backend-store-uri {tracking_uri} (the training run: "
         f"{ui_page(MLFLOW_UI_URL, trained['experiment_id'], trained['run_id'])})",
         file=sys.stderr,
     )
     return {
+        "preset": args.preset,
         "store": str(store),
         "episodes": collected.get("episodes"),
         "successes": collected.get("successes"),
@@ -126,6 +143,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "gateway_chunks_sent": served.get("chunks_sent"),
         "seconds": round(time.perf_counter() - started, 1),
     }
+
+
+def _frame_size(train_preset: str) -> list[str]:
+    """``collect``'s ``--set`` arguments for the frame size: :data:`CAMERALESS_FRAMES` when the
+    training preset reads no camera, else none (the sim preset's own size)."""
+    if resolve_policy_config(load_train_config(train_preset)).cameras:
+        return []
+    height, width = CAMERALESS_FRAMES
+    return ["--set", f"images.height={height}", "--set", f"images.width={width}"]
 
 
 def _stage(*command: str) -> dict[str, Any]:

@@ -50,6 +50,16 @@ def test_none_preset_gives_the_nominal_scene_for_every_seed():
     assert a.door_mass == config.door.mass and a.hinge_damping == config.door.hinge_damping
 
 
+def test_demo_preset_is_the_papers_scene_from_the_nominal_start_pose(paper):
+    demo = load_sim_config("demo")
+    for seed in (4, 71):
+        drawn, papers = draw_scene(demo, seed), draw_scene(paper, seed)
+        assert (drawn.start_x, drawn.start_y, drawn.start_yaw) == (-0.90, 0.0, 0.0)
+        assert (papers.start_y, papers.start_yaw) != (0.0, 0.0)
+        start = {"start_x": 0.0, "start_y": 0.0, "start_yaw": 0.0}
+        assert dataclasses.replace(drawn, **start) == dataclasses.replace(papers, **start)
+
+
 def test_everything_randomized_varies_with_the_seed_and_is_json_ready(paper):
     scenes = [draw_scene(paper, seed) for seed in range(50)]
     for field in ("door_mass", "hinge_damping", "hinge_stiffness", "hinge_frictionloss", "ambient"):
