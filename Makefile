@@ -10,9 +10,9 @@ demo: $(STAMP)
 	$(VENV)/bin/doorpass demo
 
 # Two pytest processes, each test file whole on one of them (so a module's cluster or server
-# starts once).
+# starts once), the files with slow tests handed out first (tests/conftest.py).
 test: $(STAMP) browser postgres
-	$(VENV)/bin/python -m pytest -q -n 2 --dist loadfile --durations=25
+	$(VENV)/bin/python -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder --durations=25
 
 # Headless Chromium for the MLflow UI check (tests/test_train_mlflow_ui.py): Debian's package,
 # installed when missing and this is root on a Debian-like machine; otherwise that one check says

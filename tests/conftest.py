@@ -1,5 +1,5 @@
 """Fixtures shared by the whole suite: one Ray cluster for the session, empty MLflow databases,
-rendering settings."""
+rendering settings; and the order of the test files."""
 
 from __future__ import annotations
 
@@ -17,6 +17,17 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Test files holding a test marked ``slow`` first, the rest after, each group in its own order.
+
+    ``make test`` hands whole files to its two processes in collection order
+    (``--dist loadfile --no-loadscope-reorder``): the long files start early, side by side, and
+    the short ones fill in after them, so no long file runs alone at the end.
+    """
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow_files)
 
 
 @pytest.fixture(scope="session")

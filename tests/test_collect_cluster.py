@@ -27,8 +27,11 @@ from pathlib import Path
 import pytest
 from mlflow import MlflowClient
 
+import torch
+
 from doorpass.data import EpisodeStore, episode_key
-from train_support import STATE_TINY, run_here, sets, write_store
+from doorpass.policy.checkpoint import load_policy
+from train_support import STATE_TINY, first_step_by_hand, run_here, sets, write_store
 
 pytestmark = pytest.mark.slow
 
@@ -143,11 +146,12 @@ def cluster():
         running.stop()
 
 
-def doorpass(*args: str) -> subprocess.CompletedProcess:
-    """``doorpass ARGS`` in a subprocess that joins the cluster only through ``--ray-address``."""
+def doorpass(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``doorpass ARGS`` in a subprocess (in ``cwd``, where it writes its ``work/`` folder) that joins
+    the cluster only through ``--ray-address``."""
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     env.pop("RAY_ADDRESS", None)
-    return subprocess.run([*DOORPASS, *args], capture_output=True, text=True, timeout=300, env=env)
+    return subprocess.run([*DOORPASS, *args], capture_output=True, text=True, timeout=300, env=env, cwd=cwd)
 
 
 def last_json(text: str) -> dict:
@@ -243,10 +247,6 @@ def test_jobs_submit_status_and_logs_through_the_dashboard(cluster, tmp_path):
 def test_the_evaluator_service_runs_as_a_ray_job_on_the_cluster(cluster, tmp_path, new_mlflow_db):
     """``doorpass jobs submit ... evaluator serve --once``: the job's driver on the head scores a
     checkpoint with actors on the cluster, and records it in MLflow."""
-    from mlflow import MlflowClient
-
-    from train_support import STATE_TINY, sets, write_store
-
     store = write_store(tmp_path / "store.zarr", episodes=2)
     tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     train = ["train", "--store", str(store), "--config", "state", "--steps", "2", "--checkpoint-every", "2",
@@ -281,26 +281,43 @@ def worker_nodes(cluster: TwoNodeCluster, class_name: str) -> set[str]:
 
 
 def test_a_two_worker_training_run_and_an_evaluation_each_use_both_nodes(cluster, tmp_path, new_mlflow_db):
-    """The training store is synthetic: only successful expert episodes are trained on, and short
-    collected episodes do not pass the door."""
+    """Ray Train with a worker on each node: each trains on its own shard of every batch, and the
+    step uses the two shards' averaged gradient (checked against the gradients computed here, outside
+    Ray, from the same weights and shards). The training store is synthetic: only successful expert
+    episodes are trained on, and short collected episodes do not pass the door."""
     address = ["--ray-address", cluster.address]
     tracking = ["--tracking-uri", f"sqlite:///{new_mlflow_db(tmp_path)}"]
     train_store = write_store(tmp_path / "train.zarr", episodes=2)
+    batch, workers = 16, 2
     run = doorpass("train", "--store", str(train_store), "--config", "state", "--steps", "2",
-                   "--checkpoint-every", "2", "--batch-size", "8", "--workers", "2", *sets(STATE_TINY),
-                   *address, *tracking, "--json")  # fmt: skip
+                   "--checkpoint-every", "2", "--batch-size", str(batch), "--workers", str(workers),
+                   *sets(STATE_TINY), *address, *tracking, "--json", cwd=tmp_path)  # fmt: skip
     assert run.returncode == 0, run.stderr[-3000:]
     trained = last_json(run.stdout)
     assert trained["steps"] == 2 and trained["checkpoint"] is not None
-    recorded = MlflowClient(tracking[1]).get_run(trained["run_id"])
+    client = MlflowClient(tracking[1])
+    recorded = client.get_run(trained["run_id"])
     assert recorded.info.status == "FINISHED" and recorded.data.params["workers"] == "2"
     assert len(worker_nodes(cluster, "RayTrainWorker")) == 2
+    assert [m.step for m in client.get_metric_history(trained["run_id"], "train/loss")] == [1, 2]
+    assert load_policy(f"{trained['checkpoint']}/policy").parameter_count() == trained["parameters"]
+
+    losses, grads, shards = first_step_by_hand(train_store, batch, workers, STATE_TINY)
+    assert len(shards[0]) == len(shards[1]) == batch // workers and not shards[0] & shards[1]
+    averaged = torch.linalg.vector_norm((grads[0] + grads[1]) / 2).item()
+    one_rank = torch.linalg.vector_norm(grads[0]).item()
+    assert abs(averaged - one_rank) > 0.05 * averaged  # else the check below could not tell them apart
+    [logged_norm, _] = client.get_metric_history(trained["run_id"], "train/grad_norm")
+    [logged_loss, _] = client.get_metric_history(trained["run_id"], "train/loss")
+    assert logged_norm.step == logged_loss.step == 1
+    assert logged_norm.value == pytest.approx(averaged, rel=1e-4)
+    assert logged_loss.value == pytest.approx(sum(losses) / workers, rel=1e-4)
 
     run = doorpass("eval", "--run", trained["run_id"], "--episodes", "2", "--workers", "2", "--seed", "23",
-                   "--set", "episode.time_limit=1.0", *address, *tracking, "--json")  # fmt: skip
+                   "--set", "episode.time_limit=1.0", *address, *tracking, "--json", cwd=tmp_path)  # fmt: skip
     assert run.returncode == 0, run.stderr[-3000:]
     scored = last_json(run.stdout)
     assert scored["episodes"] == 2 and [c["step"] for c in scored["checkpoints"]] == [2]
     assert len(worker_nodes(cluster, "EvaluationWorker")) == 2
-    history = MlflowClient(tracking[1]).get_metric_history(trained["run_id"], "eval/nominal/seed_23/episodes")
+    history = client.get_metric_history(trained["run_id"], "eval/nominal/seed_23/episodes")
     assert [(m.step, m.value) for m in history] == [(2, 2.0)]

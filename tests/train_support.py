@@ -73,6 +73,45 @@ def run_here(args: list[str], tracking_uri: str, cwd: Path) -> dict:
     return json.loads(printed.getvalue().strip().splitlines()[-1])
 
 
+def window_ids(batch: dict) -> set[bytes]:
+    """One identity per window of a ``state`` batch: its state and action values."""
+    return {s.numpy().tobytes() + a.numpy().tobytes() for s, a in zip(batch["state"], batch["action"])}
+
+
+def first_step_by_hand(store: Path, batch_size: int, workers: int, overrides: list[str]) -> tuple[list, list, list]:
+    """What each rank of a ``state`` run with ``workers`` Ray Train workers and a global batch of
+    ``batch_size`` does at its first step, computed in this process: from the run's initial weights,
+    its rank's shard of the first batch and its rank's seed, each rank's loss (float), gradient (every
+    trainable parameter, flattened: (P,) float32) and windows (``window_ids``)."""
+    import torch
+
+    from doorpass.policy.normalize import stats_from_json, stats_to_json
+    from doorpass.policy.registry import make_policy
+    from doorpass.services.trainer.config import load_train_config, resolve_policy_config
+    from doorpass.services.trainer.data import batches, normalization_stats, select_episodes, training_windows
+    from doorpass.services.trainer.loop import rank_seed
+
+    config = load_train_config("state", [f"batch_size={batch_size}", *overrides])
+    policy_config = resolve_policy_config(config)
+    episodes = select_episodes(str(store), config)
+    windows = training_windows(store, episodes.keys, policy_config)
+    stats = stats_from_json(stats_to_json(normalization_stats(windows, episodes)))  # as the job carries them
+    losses, grads, shards = [], [], []
+    for rank in range(workers):
+        torch.manual_seed(config.seed)
+        policy = make_policy(policy_config, stats).train()
+        torch.manual_seed(rank_seed(config.seed, rank))
+        shard = batches(windows, batch_size // workers, config.data.num_workers, config.data.prefetch_factor,
+                        seed=config.seed, rank=rank, world_size=workers)  # fmt: skip
+        batch = next(shard)
+        loss = policy.compute_loss(batch)
+        loss.backward()
+        losses.append(loss.item())
+        grads.append(torch.cat([p.grad.flatten() for p in policy.parameters() if p.requires_grad]))
+        shards.append(window_ids(batch))
+    return losses, grads, shards
+
+
 def summary_of(process: subprocess.CompletedProcess) -> dict:
     """The JSON summary on the last stdout line of a finished ``doorpass ... --json``."""
     assert process.returncode == 0, process.stderr[-3000:]
