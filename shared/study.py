@@ -119,7 +119,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
         train = ray.remote(_doorpass).options(num_cpus=args.cpus_per_row, num_gpus=args.gpus_per_row)
         commands = {row.name: _row_commands(row, args, protocol, tracking_uri) for row in rows}
-        pending = {train.remote(commands[row.name]["train"]): row for row in rows}
+        here = os.getcwd()  # a row's work/ goes where the study was started, on a machine that has it
+        pending = {train.remote(commands[row.name]["train"], here): row for row in rows}
         with ThreadPoolExecutor(max_workers=len(rows)) as pool:
             evaluations = {}
             while pending:
@@ -131,7 +132,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     continue
                 mlflow_client.set_tag(trained["run_id"], "mlflow.parentRunId", parent)
                 evaluate = [*commands[row.name]["eval"], "--run", trained["run_id"], "--ray-address", address]
-                evaluations[pool.submit(_doorpass, evaluate)] = (row, trained)
+                evaluations[pool.submit(_doorpass, evaluate, here)] = (row, trained)
             for future in as_completed(evaluations):
                 row, trained = evaluations[future]
                 table[row.name] = _row_result(trained, future.result())
@@ -204,9 +205,12 @@ def _row_result(trained: dict[str, Any], evaluated: dict[str, Any]) -> dict[str,
     }
 
 
-def _doorpass(argv: list[str]) -> dict[str, Any]:
-    """Run ``doorpass ARGV`` (ending in --json); its summary, or ``{"error": its last stderr line}``."""
-    done = subprocess.run([sys.executable, "-m", "doorpass.cli", *argv], capture_output=True, text=True)
+def _doorpass(argv: list[str], folder: str) -> dict[str, Any]:
+    """Run ``doorpass ARGV`` (ending in --json) in ``folder`` (where its ``work/`` goes), or where
+    this process runs if this machine has no such folder; its summary, or ``{"error": its last
+    stderr line}``."""
+    cwd = folder if os.path.isdir(folder) else None
+    done = subprocess.run([sys.executable, "-m", "doorpass.cli", *argv], capture_output=True, text=True, cwd=cwd)
     lines = done.stdout.strip().splitlines()
     if done.returncode != 0 or not lines:
         errors = [line for line in done.stderr.strip().splitlines() if line.strip()]

@@ -14,7 +14,10 @@ from train_support import VISUAL_TINY, write_store
 pytestmark = pytest.mark.slow
 
 
-def test_a_row_of_the_table_trains_scores_and_nests_under_the_parent(ray_session, tmp_path, capsys, new_mlflow_db):
+def test_a_row_of_the_table_trains_scores_and_nests_under_the_parent(
+    ray_session, tmp_path, monkeypatch, capsys, new_mlflow_db
+):
+    monkeypatch.chdir(tmp_path)  # the rows' work/ goes where the study runs, not where Ray's workers started
     store = write_store(tmp_path / "store.zarr", episodes=2)  # 48x64 frames, collection seed 0
     tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
     tiny = [item for value in VISUAL_TINY + ["batch_size=4"] for item in ("--set", value)]
@@ -38,6 +41,7 @@ def test_a_row_of_the_table_trains_scores_and_nests_under_the_parent(ray_session
     table = json.loads(open(local).read())
     assert [r[0] for r in table["data"]] == ["shared-encoder"]
     assert "study/shared-encoder/best_success_rate" in client.get_run(parent).data.metrics
+    assert list((tmp_path / "work" / "train").iterdir())  # the row's checkpoints
 
 
 def test_an_unknown_row_is_refused_in_one_line(tmp_path, capsys):
