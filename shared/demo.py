@@ -21,8 +21,6 @@ from typing import Any
 
 from doorpass.commandline import add_common, non_negative_float, non_negative_int, positive_int
 from doorpass.errors import DoorpassError
-from doorpass.services.trainer.config import load_train_config, resolve_policy_config
-from doorpass.sim.config import load_sim_config
 from doorpass.tracking import ui_page
 
 DEMO_MODEL_NAME = "doorpass-demo"
@@ -78,6 +76,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    from doorpass.sim.config import load_sim_config
+
     started = time.perf_counter()
     load_sim_config(args.preset)  # an unknown preset is refused before anything is written
     frame_size = _frame_size(args.config)
@@ -148,6 +148,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 def _frame_size(train_preset: str) -> list[str]:
     """``collect``'s ``--set`` arguments for the frame size: :data:`CAMERALESS_FRAMES` when the
     training preset reads no camera, else none (the sim preset's own size)."""
+    from doorpass.services.trainer.config import load_train_config, resolve_policy_config
+
     if resolve_policy_config(load_train_config(train_preset)).cameras:
         return []
     height, width = CAMERALESS_FRAMES

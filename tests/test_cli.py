@@ -25,6 +25,15 @@ def test_help_lists_every_design_command():
         assert f"    {command}" in result.stdout
 
 
+def test_building_the_command_line_imports_no_heavy_library():
+    """Every sub-command registers without torch, MuJoCo, Ray or MLflow: ``--help`` stays fast."""
+    probe = ("import sys; from doorpass.cli import build_parser; build_parser(); "
+             "print(sorted(m for m in ('torch', 'mujoco', 'ray', 'mlflow') if m in sys.modules))")  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+
+
 def _leaf_commands(parser, prefix=()):
     """Every runnable sub-command path, e.g. ("dataset", "info")."""
     import argparse
