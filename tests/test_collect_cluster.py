@@ -25,9 +25,8 @@ import time
 from pathlib import Path
 
 import pytest
-from mlflow import MlflowClient
-
 import torch
+from mlflow import MlflowClient
 
 from doorpass.data import EpisodeStore, episode_key
 from doorpass.policy.checkpoint import load_policy
