@@ -289,7 +289,7 @@ def test_a_two_worker_training_run_and_an_evaluation_each_use_both_nodes(cluster
     train_store = write_store(tmp_path / "train.zarr", episodes=2)
     batch, workers = 16, 2
     run = doorpass("train", "--store", str(train_store), "--config", "state", "--steps", "2",
-                   "--checkpoint-every", "2", "--batch-size", str(batch), "--workers", str(workers),
+                   "--checkpoint-every", "1", "--batch-size", str(batch), "--workers", str(workers),
                    *sets(STATE_TINY), *address, *tracking, "--json", cwd=tmp_path)  # fmt: skip
     assert run.returncode == 0, run.stderr[-3000:]
     trained = last_json(run.stdout)
@@ -299,6 +299,8 @@ def test_a_two_worker_training_run_and_an_evaluation_each_use_both_nodes(cluster
     assert recorded.info.status == "FINISHED" and recorded.data.params["workers"] == "2"
     assert len(worker_nodes(cluster, "RayTrainWorker")) == 2
     assert [m.step for m in client.get_metric_history(trained["run_id"], "train/loss")] == [1, 2]
+    checkpoints = {a.path for a in client.list_artifacts(trained["run_id"], "checkpoints")}
+    assert checkpoints == {"checkpoints/step_00000001", "checkpoints/step_00000002"}
     assert load_policy(f"{trained['checkpoint']}/policy").parameter_count() == trained["parameters"]
 
     losses, grads, shards = first_step_by_hand(train_store, batch, workers, STATE_TINY)
