@@ -91,13 +91,13 @@ def _stats(config) -> dict[str, FeatureStats]:
 
 def _observations(config, count: int, seed: int = 0) -> list[tuple[dict[str, np.ndarray], np.ndarray]]:
     """``count`` random environment observations ({camera: (H, W, 3) uint8, "state": (20,)}, and
-    the (10,) privileged state) of ``config``'s cameras."""
+    the privileged state) of ``config``'s cameras."""
     rng = np.random.default_rng(seed)
     steps = []
     for _ in range(count):
         obs = {c: rng.integers(0, 256, (*config.image_shape, 3), dtype=np.uint8) for c in config.cameras}
         obs["state"] = rng.normal(size=config.state_dim).astype(np.float32)
-        steps.append((obs, rng.normal(size=10).astype(np.float32)))
+        steps.append((obs, rng.normal(size=config.privileged_dim).astype(np.float32)))
     return steps
 
 

@@ -16,9 +16,9 @@ from doorpass.policy import (
     load_policy_config,
     make_policy,
 )
-from doorpass.policy.config import EncoderConfig
+from doorpass.policy.config import ColorJitterConfig, EncoderConfig
 from doorpass.policy.ema import EMA
-from doorpass.policy.encoders import FramePreprocess, PretrainedWeightsError
+from doorpass.policy.encoders import FramePreprocess, PretrainedWeightsError, jitter_colors
 from doorpass.policy.noise_schedule import NoiseSchedule
 from policy_inputs import random_batch, random_stats, tiny
 
@@ -120,6 +120,38 @@ def test_training_crops_one_offset_per_camera_per_window():
         corners = crops[:, 0, 0, 0].view(8, config.n_obs_steps)
         assert torch.all(corners == corners[:, :1]), "frames of one window were cropped differently"
         assert len(set(corners[:, 0].tolist())) > 1, "every window got the same crop"
+
+
+def test_colour_jitter_in_training_only_one_draw_per_camera_window():
+    jitter = ColorJitterConfig(brightness=0.4, contrast=0.4, saturation=0.4, hue=0.1)
+    plain = FramePreprocess(EncoderConfig(crop_shape=None))
+    jittered = FramePreprocess(EncoderConfig(crop_shape=None, color_jitter=jitter))
+    torch.manual_seed(0)
+    frame = torch.randint(40, 200, (1, 3, 6, 8), dtype=torch.uint8)
+    frames = frame.expand(12, 3, 6, 8).contiguous()  # four windows of T_o = 3 identical frames
+    assert torch.equal(jittered.eval()(frames), plain.eval()(frames))
+    out = jittered.train()(frames, frames_per_crop=3).view(4, 3, 3, 6, 8)
+    assert torch.equal(out, out[:, :1].expand_as(out)), "frames of one window were jittered differently"
+    assert len({round(v, 5) for v in out[:, 0].mean((1, 2, 3)).tolist()}) == 4, "windows shared a draw"
+    assert not torch.allclose(out[:, 0], plain(frames[:4]))
+
+
+def test_hue_rotation_keeps_grey_and_brightness():
+    torch.manual_seed(1)
+    grey = torch.full((4, 3, 5, 5), 0.5)
+    assert torch.allclose(jitter_colors(grey, ColorJitterConfig(hue=0.5)), grey, atol=1e-5)
+    colours = 0.3 + 0.4 * torch.rand(4, 3, 5, 5)
+    turned = jitter_colors(colours, ColorJitterConfig(hue=0.5))
+    luma = torch.tensor([0.299, 0.587, 0.114]).view(1, 3, 1, 1)
+    inside = ((turned > 0) & (turned < 1)).all(1, keepdim=True)  # pixels the clamp left alone
+    assert torch.allclose((turned * luma).sum(1, keepdim=True)[inside], (colours * luma).sum(1, keepdim=True)[inside], atol=1e-4)
+    assert not torch.allclose(turned, colours, atol=1e-2)
+
+
+@pytest.mark.parametrize("override", ["hue=0.7", "brightness=-0.1", "saturation=1.5"])
+def test_colour_jitter_out_of_range_is_refused_by_name(override):
+    with pytest.raises(ConfigError, match=f"color_jitter.{override.split('=')[0]}"):
+        load_policy_config("cpu-small", [f"params.encoder.color_jitter.{override}"])
 
 
 def test_one_encoder_per_camera_unless_the_ablation_shares_one():

@@ -21,6 +21,31 @@ from doorpass.layout import ACTION_NAMES, CAMERAS, PRIVILEGED_NAMES, STATE_NAMES
 
 
 @dataclass
+class ColorJitterConfig:
+    """Photometric augmentation in training (evaluation sees frames as they are): per camera per
+    window one draw shared by its T_o frames, as the random crop is. Brightness, contrast and
+    saturation factors are drawn uniformly from [1 - x, 1 + x], the hue rotation from [-x, x] of a
+    full turn of the colour wheel; 0 turns each off."""
+
+    brightness: float = 0.0
+    contrast: float = 0.0
+    saturation: float = 0.0
+    hue: float = 0.0
+    """Fraction of a turn, at most 0.5."""
+
+    def __post_init__(self) -> None:
+        for name in ("brightness", "contrast", "saturation"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"policy: encoder.color_jitter.{name} must be in [0, 1], got {getattr(self, name)}")
+        if not 0.0 <= self.hue <= 0.5:
+            raise ConfigError(f"policy: encoder.color_jitter.hue must be in [0, 0.5], got {self.hue}")
+
+    @property
+    def enabled(self) -> bool:
+        return any((self.brightness, self.contrast, self.saturation, self.hue))
+
+
+@dataclass
 class EncoderConfig:
     """Per-camera image encoder: backbone, input preprocessing, feature size."""
 
@@ -37,6 +62,8 @@ class EncoderConfig:
     crop_shape: tuple[int, int] | None = (162, 216)
     """(H, W) pixels of the random crop (training) / centre crop (evaluation); ``None`` disables.
     The paper gives no size; 90 % of each side is what diffusion_policy's image policies crop."""
+    color_jitter: ColorJitterConfig = field(default_factory=ColorJitterConfig)
+    """Training-only photometric augmentation; off by default (the paper names none)."""
     feature_dim: int | None = None
     """Per-camera feature size d_cam after a linear projection; ``None`` keeps the pooled backbone
     output (512 for ResNet-18; the flattened feature map for the CNN; 2 K for keypoints)."""

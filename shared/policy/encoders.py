@@ -14,7 +14,7 @@ from safetensors.torch import load_file
 from torch import Tensor, nn
 
 from doorpass.errors import DoorpassError
-from doorpass.policy.config import EncoderConfig
+from doorpass.policy.config import ColorJitterConfig, EncoderConfig
 
 _IMAGENET_MEAN = (0.485, 0.456, 0.406)
 _IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -26,16 +26,18 @@ class PretrainedWeightsError(DoorpassError):
 
 class FramePreprocess(nn.Module):
     """(N, 3, H, W) uint8 -> (N, 3, h, w) float: resize, random crop (training) or centre crop (eval),
-    then ImageNet mean/std normalization.
+    colour jitter (training, when configured), then ImageNet mean/std normalization.
 
     In training, each run of ``frames_per_crop`` consecutive frames (the T_o frames of one camera in
-    one window) shares one crop offset, as the reference implementations crop a window.
+    one window) shares one crop offset and one colour jitter, as the reference implementations
+    crop a window.
     """
 
     def __init__(self, config: EncoderConfig) -> None:
         super().__init__()
         self.resize_shape = config.resize_shape
         self.crop_shape = config.crop_shape
+        self.color_jitter = config.color_jitter
         self.register_buffer("mean", torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
@@ -45,6 +47,8 @@ class FramePreprocess(nn.Module):
             x = F.interpolate(x, size=self.resize_shape, mode="bilinear", align_corners=False, antialias=True)
         if self.crop_shape is not None:
             x = self._random_crop(x, frames_per_crop) if self.training else self._centre_crop(x)
+        if self.training and self.color_jitter.enabled:
+            x = jitter_colors(x, self.color_jitter, frames_per_crop)
         return (x - self.mean) / self.std
 
     def _centre_crop(self, x: Tensor) -> Tensor:
@@ -64,6 +68,42 @@ class FramePreprocess(nn.Module):
         cols = (left[:, None] + torch.arange(w, device=x.device))[:, None, :]  # (N, 1, w)
         frame = torch.arange(n, device=x.device)[:, None, None]
         return x.permute(0, 2, 3, 1)[frame, rows, cols].permute(0, 3, 1, 2)  # (N, 3, h, w)
+
+
+_LUMA = (0.299, 0.587, 0.114)
+"""Rec. 601 weights of R, G, B in grey (the Y of YIQ)."""
+_RGB_TO_YIQ = ((0.299, 0.587, 0.114), (0.596, -0.274, -0.322), (0.211, -0.523, 0.312))
+"""RGB -> YIQ; a hue rotation turns the (I, Q) plane and keeps Y."""
+
+
+def jitter_colors(x: Tensor, jitter: ColorJitterConfig, frames_per_run: int = 1) -> Tensor:
+    """(N, 3, h, w) RGB in [0, 1] -> the same, each run of ``frames_per_run`` consecutive frames
+    with one random brightness, contrast, saturation and hue change (in that order), clamped to
+    [0, 1]. Draws from PyTorch's global generator, as the random crop does."""
+    n = x.shape[0]
+    runs = n // frames_per_run
+
+    def draw(spread: float) -> Tensor:  # (N, 1, 1, 1), one value per run
+        value = (torch.rand(runs, device=x.device) * 2 - 1) * spread
+        return value.repeat_interleave(frames_per_run).view(n, 1, 1, 1)
+
+    luma = torch.tensor(_LUMA, device=x.device).view(1, 3, 1, 1)
+    if jitter.brightness:
+        x = x * (1 + draw(jitter.brightness))
+    if jitter.contrast:
+        mean = (x * luma).sum(1, keepdim=True).mean((2, 3), keepdim=True)
+        x = (x - mean) * (1 + draw(jitter.contrast)) + mean
+    if jitter.saturation:
+        grey = (x * luma).sum(1, keepdim=True)
+        x = (x - grey) * (1 + draw(jitter.saturation)) + grey
+    if jitter.hue:
+        angle = draw(jitter.hue).view(n) * 2 * math.pi
+        cos, sin, one, zero = angle.cos(), angle.sin(), torch.ones_like(angle), torch.zeros_like(angle)
+        turn = torch.stack([one, zero, zero, zero, cos, -sin, zero, sin, cos], 1).view(n, 3, 3)
+        to_yiq = torch.tensor(_RGB_TO_YIQ, device=x.device)
+        matrix = torch.linalg.inv(to_yiq) @ turn @ to_yiq  # (N, 3, 3)
+        x = torch.einsum("nij,njhw->nihw", matrix, x)
+    return x.clamp(0.0, 1.0)
 
 
 def _group_norm(groups: int):

@@ -102,6 +102,10 @@ def _session(path: Path, threads: int) -> ort.InferenceSession:
     options.inter_op_num_threads = 1
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    # ONNX Runtime's pool threads spin after each run by default; between graphs (and beside
+    # PyTorch's own threads) that spinning takes the cores the next piece of work needs: a `paper`
+    # int8 chunk took 187 ms with it and 118 ms without, on 2 threads (docs/runtime.md)
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     except Exception as error:  # ONNX Runtime raises its own types for unreadable or invalid graphs
