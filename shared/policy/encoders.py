@@ -70,10 +70,9 @@ class FramePreprocess(nn.Module):
         return x.permute(0, 2, 3, 1)[frame, rows, cols].permute(0, 3, 1, 2)  # (N, 3, h, w)
 
 
-_LUMA = (0.299, 0.587, 0.114)
-"""Rec. 601 weights of R, G, B in grey (the Y of YIQ)."""
 _RGB_TO_YIQ = ((0.299, 0.587, 0.114), (0.596, -0.274, -0.322), (0.211, -0.523, 0.312))
-"""RGB -> YIQ; a hue rotation turns the (I, Q) plane and keeps Y."""
+"""RGB -> YIQ; Y (the first row, Rec. 601 luma) is the grey that contrast and saturation blend
+toward, and a hue rotation turns the (I, Q) plane and keeps Y."""
 
 
 def jitter_colors(x: Tensor, jitter: ColorJitterConfig, frames_per_run: int = 1) -> Tensor:
@@ -87,7 +86,7 @@ def jitter_colors(x: Tensor, jitter: ColorJitterConfig, frames_per_run: int = 1)
         value = (torch.rand(runs, device=x.device) * 2 - 1) * spread
         return value.repeat_interleave(frames_per_run).view(n, 1, 1, 1)
 
-    luma = torch.tensor(_LUMA, device=x.device).view(1, 3, 1, 1)
+    luma = torch.tensor(_RGB_TO_YIQ[0], device=x.device).view(1, 3, 1, 1)
     if jitter.brightness:
         x = x * (1 + draw(jitter.brightness))
     if jitter.contrast:
