@@ -15,6 +15,7 @@ from mlflow import MlflowClient
 from doorpass.cli import main
 from doorpass.seeding import EVALUATION_SEED_DEFAULT
 from doorpass.services.evaluator.records import scored_tag
+from doorpass.services.evaluator.sources import EvaluationError, select_steps
 from doorpass.tracking import COLLECTION_SEEDS_TAG, LAST_STEP_TAG
 from train_support import STATE_TINY, VISUAL_TINY, run_here, sets, write_store
 
@@ -85,6 +86,23 @@ def test_every_checkpoint_is_scored_at_its_training_step(ray_session, tiny_run, 
     assert json.loads(after.data.tags[scored_tag("nominal", best_step)])["seed"] == EVALUATION_SEED_DEFAULT
     assert after.data.metrics["best_success_rate"] == run.data.metrics["best_success_rate"]
     assert after.data.tags["doorpass.eval.best_step"] == str(best_step)
+
+
+def test_best_refuses_a_run_scored_only_elsewhere_and_names_what_it_has(tmp_path, new_mlflow_db):
+    """Held-out scenes (another seed) never choose the best checkpoint; asked for it, the error says
+    which evaluations the run has and which would choose it."""
+    tracking_uri = f"sqlite:///{new_mlflow_db(tmp_path)}"
+    client = MlflowClient(tracking_uri)
+    experiment = client.create_experiment("scored-elsewhere", artifact_location=(tmp_path / "artifacts").as_uri())
+    run_id = client.create_run(experiment).info.run_id
+    client.log_metric(run_id, "eval/nominal/seed_79/success_rate", 0.5, step=2)
+    client.log_metric(run_id, "eval/wide-nominal/success_rate", 0.0, step=2)
+    expected = (
+        rf"default seed \({EVALUATION_SEED_DEFAULT}\) \(its evaluations so far, which do not choose it: "
+        r"nominal/seed_79, wide-nominal\); evaluate those or give a step"
+    )
+    with pytest.raises(EvaluationError, match=expected):
+        select_steps(client.get_run(run_id), [2, 4], "best")
 
 
 def test_evaluation_seeds_must_differ_from_the_training_datas(ray_session, tiny_run, capsys):

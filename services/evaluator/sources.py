@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from doorpass.errors import DoorpassError
+from doorpass.seeding import EVALUATION_SEED_DEFAULT
 from doorpass.tracking import (
     CHECKPOINTS_DIR,
     COLLECTION_SEEDS_TAG,
@@ -87,7 +88,17 @@ def select_steps(run: Any, steps: list[int], selector: str) -> list[int]:
     if selector == "best":
         best = run.data.tags.get(BEST_STEP_TAG)
         if best is None:
-            raise EvaluationError(f"run {run_id} has no evaluated checkpoint yet: --checkpoint best needs one")
+            scored = sorted(
+                key[len("eval/") : -len("/success_rate")]
+                for key in run.data.metrics
+                if key.startswith("eval/") and key.endswith("/success_rate")
+            )
+            elsewhere = f" (its evaluations so far, which do not choose it: {', '.join(scored)})" if scored else ""
+            raise EvaluationError(
+                f"run {run_id} has no evaluated checkpoint yet: --checkpoint best picks from nominal "
+                f"evaluations on the paper preset at the default seed ({EVALUATION_SEED_DEFAULT}){elsewhere}; "
+                "evaluate those or give a step"
+            )
         return [int(best)]
     try:
         step = int(selector)
