@@ -100,6 +100,24 @@ def test_shared_encoder_act_and_state_differ_from_paper_where_they_should_and_no
     assert act_state_policy.cameras == () and act_state_policy.use_privileged
 
 
+def test_the_visual_recipe_is_cpu_small_on_small_frames_with_colour_jitter():
+    """``cpu-visual`` is the command line its figures were measured with, as a preset."""
+    measured = load_train_config("cpu-small", [
+        "steps=18000", "batch_size=64", "checkpoint_every=2000", "policy_overrides.image_shape=[48, 64]",
+        "policy_overrides.encoder.color_jitter.brightness=0.2", "policy_overrides.encoder.color_jitter.contrast=0.2",
+        "policy_overrides.encoder.color_jitter.saturation=0.3", "policy_overrides.encoder.color_jitter.hue=0.08",
+    ])  # fmt: skip
+    visual = load_train_config("cpu-visual")
+    assert _differences(visual, measured) == {}
+    assert _differences(resolve_policy_config(visual), resolve_policy_config(measured)) == {}
+    small = resolve_policy_config(load_train_config("cpu-small"))
+    assert _differences(resolve_policy_config(visual), small) == {
+        "image_shape": ([48, 64], [180, 240]), "encoder.color_jitter.brightness": (0.2, 0.0),
+        "encoder.color_jitter.contrast": (0.2, 0.0), "encoder.color_jitter.saturation": (0.3, 0.0),
+        "encoder.color_jitter.hue": (0.08, 0.0),
+    }  # fmt: skip
+
+
 def test_overrides_reach_the_policy_and_unknown_keys_are_refused():
     config = load_train_config("cpu-small", ["steps=7", "policy_overrides.num_inference_steps=5"])
     assert config.steps == 7 and resolve_policy_config(config).num_inference_steps == 5
@@ -111,7 +129,7 @@ def test_overrides_reach_the_policy_and_unknown_keys_are_refused():
         load_train_config("paper", ["steps=0"])
 
 
-@pytest.mark.parametrize("name", ["cpu-small", "state", "act", "act-state"])
+@pytest.mark.parametrize("name", ["cpu-small", "cpu-visual", "state", "act", "act-state"])
 def test_small_presets_build_and_count_their_parameters(name):
     rng = np.random.default_rng(0)
     stats = {key: FeatureStats.from_array(rng.normal(size=(8, dim))) for key, dim in (("state", 20), ("action", 17))}
