@@ -11,15 +11,17 @@ drives it: one new observation per control step, a chunk every T_a steps. Per ch
 
 and prints p50 / p99 over ``--chunks`` chunks with the speed-up against the first predictor (the
 plain model, which re-encodes the whole T_o window every chunk), measured in the same run, and the
-load average beside them. Other rows (exported ONNX fp32 / int8 models, say) join by adding a
-:class:`PredictorFactory` to :data:`PREDICTORS`.
+load average beside them. Other rows join by adding a :class:`PredictorFactory` to
+:data:`PREDICTORS`. ``--device cuda`` runs the PyTorch rows on the GPU (the half-precision rows with
+their denoising captured as a CUDA graph) and leaves out the ONNX rows, which run on the CPU only.
 
-    .venv/bin/python bench/bench_runtime.py [--presets paper lerobot cpu-small state] [--threads 2] [--chunks 20]
+    .venv/bin/python bench/bench_runtime.py [--presets paper lerobot cpu-small state] [--threads 2] [--chunks 20] [--device cpu]
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import tempfile
@@ -42,6 +44,12 @@ class PredictorFactory:
 
     name: str
     build: Callable[[DiffusionPolicy], ChunkPredictor]
+    cpu_only: bool = False
+
+
+def _half(precision: str) -> Callable[[DiffusionPolicy], ChunkPredictor]:
+    """The cached predictor in ``precision`` on a copy of the policy (it casts the one it is given)."""
+    return lambda policy: CachedTorchPredictor(copy.deepcopy(policy), precision)
 
 
 def _onnx(precision: str) -> Callable[[DiffusionPolicy], ChunkPredictor]:
@@ -77,8 +85,9 @@ _SCRATCH = tempfile.TemporaryDirectory(prefix="bench-runtime-")
 PREDICTORS: list[PredictorFactory] = [
     PredictorFactory("torch eager, plain", TorchPredictor),
     PredictorFactory("torch eager, cached", CachedTorchPredictor),
-    PredictorFactory("onnx runtime fp32", _onnx("fp32")),
-    PredictorFactory("onnx runtime int8", _onnx("int8")),
+    PredictorFactory("torch cached, bf16", _half("bf16")),
+    PredictorFactory("onnx runtime fp32", _onnx("fp32"), cpu_only=True),
+    PredictorFactory("onnx runtime int8", _onnx("int8"), cpu_only=True),
 ]
 
 
@@ -128,23 +137,28 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--chunks", type=int, default=20, help="chunks timed per predictor (after one warm-up)")
     parser.add_argument("--denoise-steps", type=int, default=10)
+    parser.add_argument("--device", default="cpu", help="torch device of the PyTorch rows (default: cpu)")
     args = parser.parse_args()
+    device = torch.device(args.device)
+    factories = [f for f in PREDICTORS if device.type == "cpu" or not f.cpu_only]
+    if device.type == "cuda":
+        factories.insert(3, PredictorFactory("torch cached, fp16", _half("fp16")))
     torch.set_num_threads(args.threads)
     load_before = os.getloadavg()
-    print(f"threads {args.threads}, DDIM {args.denoise_steps} steps, {args.chunks} chunks per predictor; "
+    print(f"device {device}, threads {args.threads}, DDIM {args.denoise_steps} steps, {args.chunks} chunks per predictor; "
           f"load average before: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}")
     results = []
     for preset in args.presets:
         torch.manual_seed(0)
         config = load_policy_config(preset, [f"params.num_inference_steps={args.denoise_steps}"])
-        policy = make_policy(config, _stats(config)).eval()
+        policy = make_policy(config, _stats(config)).to(device).eval()
         policy.requires_grad_(False)
         observations = _observations(config, 1 + args.chunks * config.n_action_steps)
         h, w = config.image_shape
         cameras = f"{len(config.cameras)} x {h}x{w}" if config.cameras else "none"
         print(f"{preset}: {policy.parameter_count() / 1e6:.1f} M parameters, cameras {cameras}")
         baseline: tuple[float, float] | None = None
-        for factory in PREDICTORS:
+        for factory in factories:
             last, total = _episode_ms(factory.build(policy), observations, config.n_action_steps)
             (last50, last99), (total50, total99) = _percentiles(last), _percentiles(total)
             baseline = baseline or (last50, total50)
@@ -160,7 +174,7 @@ def main() -> None:
         del policy
     load_after = os.getloadavg()
     print(f"load average after: {load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f}")
-    print(json.dumps({"threads": args.threads, "denoise_steps": args.denoise_steps, "load_before": load_before,
+    print(json.dumps({"device": str(device), "threads": args.threads, "denoise_steps": args.denoise_steps, "load_before": load_before,
                       "load_after": load_after, "results": results}))
 
 

@@ -327,6 +327,7 @@ def test_a_second_gateway_for_a_served_robot_a_port_in_use_and_a_missing_alias_a
         "busy": ["--model", str(model), "--robot", "other", "--listen", endpoint(gateway.port)],
         "missing": ["--model", "nothing@production", "--robot", "other", "--listen", "tcp/127.0.0.1:0",
                     "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"],
+        "device": ["--model", str(model), "--robot", "other", "--listen", "tcp/127.0.0.1:0", "--device", "tpu"],
     }
     errors = {}
     for name, args in commands.items():  # one at a time: on two cores, parallel start-ups are slower
@@ -341,6 +342,7 @@ def test_a_second_gateway_for_a_served_robot_a_port_in_use_and_a_missing_alias_a
     ]
     assert "Address already in use" in errors["busy"][0]
     assert "no version of 'nothing' has alias 'production'" in errors["missing"][0]
+    assert errors["device"] == ["error: --device 'tpu': not a device (cpu, cuda, cuda:N)"]
 
 
 def test_the_gateway_follows_its_alias_and_keeps_serving_when_a_version_fails_to_load(tmp_path):

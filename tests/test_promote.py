@@ -85,6 +85,16 @@ def test_a_version_that_clears_the_gate_gets_the_alias_and_one_below_it_does_not
         "deployments/step_00000002-int8", "deployments/step_00000002-fp32"
     }
 
+    # bf16: the merged weights as a checkpoint inside the artifact, scored on PyTorch, checked on the store
+    code, out, err = _promote(capsys, tracking_uri, "--run", run_id, "--name", "door-bf16", "--quantize", "bf16",
+                              "--min-success", "0")  # fmt: skip
+    assert code == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["promoted"] is True and summary["precision"] == "bf16" and summary["agreement"]["windows"] > 0
+    files = {f.path for f in client.list_artifacts(run_id, "deployments/step_00000002-bf16/policy")}
+    assert "deployments/step_00000002-bf16/policy/policy.json" in files
+    assert client.get_model_version_by_alias("door-bf16", "production").tags["doorpass.promote.precision"] == "bf16"
+
 
 def main_eval(capsys, tracking_uri, *args):
     code = main(["eval", *args, "--tracking-uri", tracking_uri, "--episodes", "1", "--seed", "82", *SHORT, "--json"])

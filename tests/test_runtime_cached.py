@@ -170,3 +170,48 @@ def test_an_episode_through_the_adapter_acts_as_the_plain_model_does():
         environment["state"] = obs["state"].numpy()
         np.testing.assert_allclose(cached.act(environment), plain.act(environment), rtol=1e-5, atol=CHUNK_TOLERANCE)
     assert len(cached.chunk_seconds) == len(plain.chunk_seconds) == 2
+
+
+
+@pytest.mark.parametrize("precision", ["bf16", "fp16"])
+@pytest.mark.parametrize("kind", ["diffusion", "state"])
+def test_half_precision_casts_the_networks_and_keeps_the_normalization(kind, precision):
+    """(How near their chunks stay: tests/test_runtime_export.py, on fitted policies.)"""
+    config = _config(kind)
+    reference, half = CachedTorchPredictor(_policy(config)), CachedTorchPredictor(_policy(config), precision)
+    dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}[precision]
+    assert {p.dtype for p in half.policy.noise_net.parameters()} == {dtype}
+    if config.cameras:
+        assert {p.dtype for p in half.policy.obs_encoder.parameters()} == {dtype}
+    assert half.policy.normalizer.action_scale.dtype == torch.float32
+    for t, obs in enumerate(_observations(config, seed=5)[:4]):
+        reference.observe(obs)
+        half.observe(obs)
+        expected = reference.predict(torch.Generator().manual_seed(t))
+        chunk = half.predict(torch.Generator().manual_seed(t))
+        assert chunk.dtype == np.float32 and chunk.shape == expected.shape
+        assert np.isfinite(chunk).all() and not np.array_equal(chunk, expected)
+
+
+def test_an_unknown_precision_or_a_capture_off_cuda_is_refused():
+    from doorpass.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"unknown precision 'int4' \(known: fp32, bf16, fp16\)"):
+        CachedTorchPredictor(_policy(tiny("state")), "int4")
+    with pytest.raises(ConfigError, match="capture needs a CUDA device; the policy is on 'cpu'"):
+        CachedTorchPredictor(_policy(tiny("state")), "bf16", capture=True)
+    assert not CachedTorchPredictor(_policy(tiny("state"))).capture  # the CPU default
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA GPU")
+@pytest.mark.parametrize("precision", ["fp32", "bf16", "fp16"])
+def test_a_captured_cuda_graph_gives_the_eager_chunks(precision):
+    config = tiny("diffusion")
+    captured = CachedTorchPredictor(_policy(config).cuda(), precision)
+    eager = CachedTorchPredictor(_policy(config).cuda(), precision, capture=False)
+    assert captured.capture
+    for t, obs in enumerate(_observations(config, seed=6)):
+        captured.observe(obs)
+        eager.observe(obs)
+        expected = eager.predict(torch.Generator().manual_seed(t))
+        np.testing.assert_allclose(captured.predict(torch.Generator().manual_seed(t)), expected, rtol=0, atol=1e-6)

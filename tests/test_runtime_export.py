@@ -1,7 +1,9 @@
-"""Deployment artifacts: ONNX export of a diffusion policy, the ONNX Runtime predictor, int8, bad artifacts.
+"""Deployment artifacts: ONNX export of a diffusion policy, the ONNX Runtime predictor, int8, the
+half-precision PyTorch artifacts, bad artifacts.
 
-The fp32 artifact must give the PyTorch model's chunks for the same noise; int8 must stay within
-the tolerance ``docs/runtime.md`` states; a damaged artifact gives one line naming what is wrong.
+The fp32 artifact must give the PyTorch model's chunks for the same noise; int8, bf16 and fp16 must
+stay within the tolerances ``docs/runtime.md`` states; a damaged artifact gives one line naming
+what is wrong.
 """
 
 from __future__ import annotations
@@ -20,8 +22,8 @@ from doorpass.errors import DoorpassError
 from doorpass.policy import make_policy
 from doorpass.policy.checkpoint import save_policy
 from doorpass.policy.lora import LoraSettings, add_lora
-from doorpass.runtime import TorchPredictor, load_for_inference, load_predictor
-from doorpass.runtime.deployment import INFO_FILE, DeploymentError, read_deployment
+from doorpass.runtime import CachedTorchPredictor, TorchPredictor, load_for_inference, load_predictor
+from doorpass.runtime.deployment import CHECKPOINT_FOLDER, INFO_FILE, DeploymentError, read_deployment
 from doorpass.runtime.export import Calibration, export_deployment
 from doorpass.runtime.onnx_predictor import OnnxPredictor, load_onnx_predictor
 from policy_inputs import SMALL_VISUAL, TINY_UNET, random_observations, random_stats, tiny
@@ -35,6 +37,10 @@ INT8_MAX_ERROR = 0.15
 INT8_MEAN_ERROR = 0.01
 """int8 against PyTorch in normalized action units on store windows: the tolerance docs/runtime.md
 states (measured there on a trained state policy; these fitted tiny ones stay near 0.03 / 0.006)."""
+HALF_MAX_ERROR = 0.05
+HALF_MEAN_ERROR = 0.005
+"""bf16 and fp16 against float32 in the same units: docs/runtime.md's tolerance (these fitted tiny
+policies: bf16 0.012 / 0.0019, fp16 0.0018 / 0.0002)."""
 VISUAL_RESIZED = [
     *SMALL_VISUAL, "params.encoder.resize_shape=[20, 26]", "params.encoder.crop_shape=[18, 24]",
     "params.encoder.share_across_cameras=true",
@@ -149,6 +155,36 @@ def test_int8_artifacts_stay_within_the_stated_tolerance_on_store_windows(tmp_pa
     assert read_deployment(info.path).agreement == info.agreement
 
 
+@pytest.mark.parametrize("precision", ["bf16", "fp16"])
+def test_half_precision_artifacts_hold_the_merged_weights_and_stay_within_tolerance(tmp_path, precision):
+    config = tiny("diffusion")
+    store = write_store(tmp_path / "store.zarr", episodes=2, steps=24, image=tuple(config.image_shape))
+    checkpoint = _trained_checkpoint(tmp_path / "checkpoint", config, WindowDataset(EpisodeStore.open(store), config))
+    info = export_deployment(checkpoint, tmp_path / "deployment", precision, Calibration(store, windows=8, check_windows=8))
+    written = json.loads((info.path / INFO_FILE).read_text())
+    assert written["runtime"] == "torch" and written["files"] == {"checkpoint": CHECKPOINT_FOLDER}
+    assert not list(info.path.glob("*.onnx")) and info.calibration is None
+    assert info.agreement["windows"] == 8
+    assert info.agreement["max_abs_error"] < HALF_MAX_ERROR, info.agreement
+    assert info.agreement["mean_abs_error"] < HALF_MEAN_ERROR, info.agreement
+    assert info.agreement["max_abs_error"] > 1e-6  # computed in half precision, not float32
+    predictor = load_predictor(info.path)
+    assert isinstance(predictor, CachedTorchPredictor) and predictor.precision == precision
+    episode = random_observations(config, steps=4, seed=2)
+    direct = CachedTorchPredictor(load_for_inference(checkpoint), precision)
+    for a, b in zip(_chunks(predictor, episode, seed=5), _chunks(direct, episode, seed=5)):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(DeploymentError, match="is bf16 on PyTorch, not ONNX" if precision == "bf16" else "on PyTorch"):
+        OnnxPredictor(info.path)
+    with pytest.raises(DeploymentError, match="unrolls 10 DDIM steps; it cannot run 3"):
+        load_predictor(info.path, num_inference_steps=3)
+    import shutil
+
+    shutil.rmtree(info.path / CHECKPOINT_FOLDER)
+    with pytest.raises(DeploymentError, match=f"lacks its policy checkpoint '{CHECKPOINT_FOLDER}'"):
+        load_predictor(info.path)
+
+
 @pytest.fixture(scope="module")
 def artifact(tmp_path_factory):
     folder = tmp_path_factory.mktemp("artifact")
@@ -179,7 +215,7 @@ def _edit_info(change):
     [
         (lambda f: (f / INFO_FILE).write_text("{not json"), "is not readable JSON"),
         (_edit_info(lambda i: i.update(schema_version=99)), "has schema version 99; this doorpass reads version 1"),
-        (_edit_info(lambda i: i.update(precision="fp8")), "has precision 'fp8' (known: fp32, int8)"),
+        (_edit_info(lambda i: i.update(precision="fp8")), "has precision 'fp8' (known: fp32, int8, bf16, fp16)"),
         (_edit_info(lambda i: i.pop("stats")), "is malformed (KeyError"),
         (_edit_info(lambda i: i["config"].update(horizon="long")), "deployment config"),
         (lambda f: (f / "denoiser.onnx").unlink(), "lacks its graph 'denoiser.onnx'"),
@@ -210,7 +246,7 @@ def test_exports_that_cannot_be_made_are_refused_and_leave_nothing(tmp_path, art
     out = tmp_path / "out"
     cases = [
         ((act, out, "fp32"), "holds a 'act' policy; only diffusion policies export"),
-        ((state, out, "fp16"), "unknown precision 'fp16'"),
+        ((state, out, "fp8"), "unknown precision 'fp8'"),
         ((state, out, "int8"), "int8 export needs calibration windows"),
         ((state, artifact, "fp32"), "already exists"),
         ((state, out, "int8", Calibration(tmp_path / "none.zarr")), "calibration store"),

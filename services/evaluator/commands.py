@@ -86,8 +86,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--alias", default="production", help="alias moved to the new version if it passes (default: production)"
     )
     promote.add_argument(
-        "--quantize", choices=["int8", "fp32"], default="int8",
-        help="precision of the deployment: int8 (calibrated on the run's store) or fp32 (default: int8)",
+        "--quantize", choices=["int8", "fp32", "bf16", "fp16"], default="int8",
+        help="precision of the deployment: int8 (calibrated on the run's store) or fp32 on ONNX Runtime "
+        "(the CPU), bf16 or fp16 on PyTorch (a CUDA GPU, or a CPU with bfloat16 instructions) (default: int8)",
     )  # fmt: skip
     promote.add_argument(
         "--min-success", type=unit_interval, default=0.5, metavar="X",

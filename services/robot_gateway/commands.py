@@ -34,6 +34,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     endpoint.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to")
     serve.add_argument("--config", type=Path, metavar="ZENOH_JSON5", help="zenoh config file (TLS, access control, ...)")
     serve.add_argument(
+        "--device", default="cpu", metavar="DEVICE",
+        help="torch device the model runs on: cpu, cuda or cuda:N; bf16 and fp16 deployments and "
+        "checkpoints use it, fp32 and int8 (ONNX) deployments run on the CPU (default: cpu)",
+    )
+    serve.add_argument(
         "--watchdog-ms", type=positive_int, default=500, metavar="N",
         help="silence after which a safe stop goes out; also how old an observation may be (default: 500)",
     )

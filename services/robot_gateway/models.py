@@ -79,12 +79,15 @@ class ModelSource:
         spec: what ``--model`` names.
         tracking_uri: the MLflow registry (unused for a folder).
         scratch: a folder this source may fill with downloaded versions.
+        device: the torch device models run on (``cpu``, ``cuda``, ``cuda:1``); ONNX deployments
+            (``fp32``, ``int8``) load on the CPU only.
     """
 
-    def __init__(self, spec: ModelSpec, tracking_uri: str, scratch: Path) -> None:
+    def __init__(self, spec: ModelSpec, tracking_uri: str, scratch: Path, device: str = "cpu") -> None:
         self.spec = spec
         self.tracking_uri = tracking_uri
         self.scratch = scratch
+        self.device = device
 
     @property
     def follows_alias(self) -> bool:
@@ -115,7 +118,7 @@ class ModelSource:
         folder, source = self._local() if version is None else self._download(version)
         label = self.spec.text if version is None else f"version {version} of '{self.spec.name}'"
         try:
-            predictor = load_predictor(folder)
+            predictor = load_predictor(folder, device=self.device)
         except DoorpassError as error:
             raise ModelError(f"{label} does not load: {error}") from None
         return LoadedModel(predictor, ModelName(self.spec.name, version, self.spec.alias), source)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from doorpass.services.robot_gateway.gateway import Gateway, GatewayConfig
-from doorpass.services.robot_gateway.models import ModelSource, ModelSpec
+from doorpass.services.robot_gateway.models import ModelError, ModelSource, ModelSpec
 from doorpass.tracking import resolve_tracking_uri
 from doorpass.wire import DEFAULT_GATEWAY_ENDPOINT, SessionConfig, check_robot_id
 
@@ -27,6 +27,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Handler of ``doorpass gateway serve``; returns the summary once stopped."""
     robot_id = check_robot_id(args.robot)
     spec = ModelSpec.parse(args.model)
+    check_device(args.device)
     for name, value in REGISTRY_HTTP_DEFAULTS.items():
         os.environ.setdefault(name, value)
     tracking_uri = resolve_tracking_uri(args.tracking_uri) if spec.alias is not None else ""
@@ -43,7 +44,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     started = time.perf_counter()
     stop = threading.Event()
     with tempfile.TemporaryDirectory(prefix="doorpass-gateway-") as scratch:
-        gateway = Gateway(config, ModelSource(spec, tracking_uri, Path(scratch)))
+        gateway = Gateway(config, ModelSource(spec, tracking_uri, Path(scratch), args.device))
         gateway.open()
         try:
             model = gateway.status()["model"]
@@ -70,3 +71,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "latency_ms": status["latency_ms"],
         "seconds": time.perf_counter() - started,
     }
+
+
+def check_device(device: str) -> None:
+    """Refuse a ``--device`` that is not ``cpu``, ``cuda`` or ``cuda:N`` of a GPU this machine has."""
+    import torch
+
+    try:
+        parsed = torch.device(device)
+    except RuntimeError:
+        raise ModelError(f"--device {device!r}: not a device (cpu, cuda, cuda:N)") from None
+    if parsed.type == "cpu":
+        return
+    if parsed.type != "cuda":
+        raise ModelError(f"--device {device!r}: the gateway runs models on cpu or cuda")
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if (parsed.index or 0) >= count:
+        raise ModelError(f"--device {device!r}: this machine has {count} CUDA device(s)")

@@ -12,12 +12,15 @@ denoising. A chunk concatenates the window's features and denoises.
 
 A backend supplies the two model pieces (:meth:`~FeatureCachePredictor.encode` and
 :meth:`~FeatureCachePredictor.denoise`); :class:`CachedTorchPredictor` runs them with the policy's
-own eager modules and computes the FiLM conditioning of the U-Net's blocks in two exact halves:
-the step half once per DDIM step at load time, the observation half once per chunk.
+own modules and computes the FiLM conditioning of the U-Net's blocks in two exact halves: the step
+half once per DDIM step at load time, the observation half once per chunk. It computes in float32,
+bfloat16 or float16 (:data:`TORCH_PRECISIONS`) and, on a CUDA device, replays a chunk's whole
+denoising (the observation half and every DDIM step) as one captured CUDA graph.
 """
 
 from __future__ import annotations
 
+import contextlib
 from abc import abstractmethod
 from collections import deque
 from collections.abc import Mapping
@@ -28,12 +31,17 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from doorpass.errors import DoorpassError
+from doorpass.errors import ConfigError, DoorpassError
 from doorpass.policy.base import unnormalize_action
 from doorpass.policy.config import DiffusionConfig
 from doorpass.policy.diffusion import DiffusionPolicy
 from doorpass.policy.normalize import Normalizer
 from doorpass.runtime.predictor import ChunkPredictor, NoObservationError, require_eval
+
+TORCH_PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
+"""What :class:`CachedTorchPredictor` computes the image encoders and the U-Net in: name -> dtype.
+The normalization, the FiLM step halves (computed in float32 at load time, then added to the
+observation half) and the DDIM arithmetic between the U-Net's calls stay float32."""
 
 
 class PolicyKindError(DoorpassError):
@@ -118,32 +126,53 @@ class FeatureCachePredictor(ChunkPredictor):
 
 
 class CachedTorchPredictor(FeatureCachePredictor):
-    """:class:`FeatureCachePredictor` with a :class:`DiffusionPolicy`'s eager modules, on its device.
+    """:class:`FeatureCachePredictor` with a :class:`DiffusionPolicy`'s own modules, on its device.
 
-    Equal to :class:`doorpass.runtime.TorchPredictor` on the same policy and generator seed up to
-    float rounding (the same modules, each frame encoded alone instead of in a T_o batch, FiLM
-    summed from two halves).
+    In ``fp32`` equal to :class:`doorpass.runtime.TorchPredictor` on the same policy and generator
+    seed up to float rounding (the same modules, each frame encoded alone instead of in a T_o batch,
+    FiLM summed from two halves). In ``bf16`` or ``fp16`` the image encoders and the U-Net are cast
+    to that dtype (the policy object itself: load one for this predictor) and run under autocast;
+    their chunks then differ from float32 by the half type's rounding (``docs/runtime.md``).
+
+    On a CUDA device, ``capture`` (default: on CUDA) records the first chunk's denoising, from
+    the conditioning and the noise to the normalized chunk, as a CUDA graph and replays it for
+    every later chunk with new inputs copied into its buffers: one launch instead of thousands.
 
     Args:
         policy: an eval-mode diffusion policy (:func:`doorpass.runtime.load_for_inference`); its
-            weights must not change while this predictor is used (the step halves are cached).
+            weights must not change while this predictor is used (the step halves are cached, a
+            captured graph holds the weights' addresses).
+        precision: a key of :data:`TORCH_PRECISIONS`.
+        capture: capture the denoising as a CUDA graph; ``None``: when the policy is on CUDA.
     """
 
-    def __init__(self, policy: DiffusionPolicy) -> None:
+    def __init__(self, policy: DiffusionPolicy, precision: str = "fp32", capture: bool | None = None) -> None:
         if not isinstance(policy, DiffusionPolicy):
             raise PolicyKindError(
                 f"CachedTorchPredictor runs diffusion policies, not '{policy.name}': use TorchPredictor"
             )
+        if precision not in TORCH_PRECISIONS:
+            raise ConfigError(f"unknown precision '{precision}' (known: {', '.join(TORCH_PRECISIONS)})")
         require_eval(policy)
         super().__init__(policy.config, policy.normalizer)
         self.policy = policy
+        self.precision = precision
         self.device = policy.normalizer.state_offset.device
+        self.capture = self.device.type == "cuda" if capture is None else capture
+        if self.capture and self.device.type != "cuda":
+            raise ConfigError(f"capture needs a CUDA device; the policy is on '{self.device}'")
         steps = policy.schedule.ddim_steps(policy.config.num_inference_steps)
         with torch.no_grad():
             self._step_film: dict[int, list[Tensor]] = {
                 k: policy.noise_net.step_film(torch.full((1,), k, device=self.device, dtype=torch.long)) for k in steps
             }
-        """DDIM step k -> per U-Net block the (1, 2 C) step half of its FiLM output."""
+        """DDIM step k -> per U-Net block the (1, 2 C) step half of its FiLM output (float32)."""
+        dtype = TORCH_PRECISIONS[precision]
+        if dtype != torch.float32:
+            policy.noise_net.to(dtype)
+            if policy.obs_encoder is not None:
+                policy.obs_encoder.to(dtype)
+        self._graph: _CapturedDenoising | None = None
 
     def encode(self, observation: Mapping[str, Any]) -> Tensor:
         require_eval(self.policy)
@@ -155,17 +184,65 @@ class CachedTorchPredictor(FeatureCachePredictor):
                 camera: _one_step(observation["images"][camera], self.device, torch.uint8)
                 for camera in self.config.cameras
             }
-        return self.policy.encode_observations(step)[0]
+        with self._autocast():
+            return self.policy.encode_observations(step)[0].float()
 
     def denoise(self, cond: Tensor, noise: Tensor) -> Tensor:
         require_eval(self.policy)
+        if not self.capture:
+            return self._denoise(cond, noise.to(cond.device, cond.dtype))
+        if self._graph is None:
+            self._graph = _CapturedDenoising(self._denoise, cond, noise.to(cond.device, cond.dtype))
+        return self._graph.replay(cond, noise)
+
+    def _denoise(self, cond: Tensor, noise: Tensor) -> Tensor:
+        """(1, T_o * d_o) conditioning, (1, T_p, D_a) noise on the policy's device -> the float32
+        normalized chunk; only tensor work on the device (a CUDA graph can capture it)."""
         net = self.policy.noise_net
-        observation_film = net.observation_film(cond)
+        with self._autocast():
+            observation_film = net.observation_film(cond)
 
-        def estimate(sample: Tensor, k: int) -> Tensor:
-            return net.forward_film(sample, [s + o for s, o in zip(self._step_film[k], observation_film)])
+            def estimate(sample: Tensor, k: int) -> Tensor:
+                film = [s + o for s, o in zip(self._step_film[k], observation_film)]
+                return net.forward_film(sample, film).float()
 
-        return self.policy.denoise(noise.to(cond.device, cond.dtype), estimate)
+            return self.policy.denoise(noise, estimate)
+
+    def _autocast(self) -> contextlib.AbstractContextManager[Any]:
+        """Autocast to the precision's dtype (nothing in fp32); its cast cache off, which a CUDA
+        graph capture needs (the weights are cast already)."""
+        if self.precision == "fp32":
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=TORCH_PRECISIONS[self.precision], cache_enabled=False)
+
+
+class _CapturedDenoising:
+    """A chunk's denoising captured as one CUDA graph over fixed input and output buffers.
+
+    Args:
+        denoise: (cond, noise) on the device -> chunk; tensor work only.
+        cond, noise: example inputs (their shapes and dtypes are the graph's).
+    """
+
+    def __init__(self, denoise: Any, cond: Tensor, noise: Tensor) -> None:
+        self._cond = cond.clone()
+        self._noise = noise.clone()
+        side = torch.cuda.Stream(device=cond.device)
+        side.wait_stream(torch.cuda.current_stream(cond.device))
+        with torch.cuda.stream(side):  # warm-up outside the capture (cuDNN and cuBLAS choose kernels)
+            for _ in range(2):
+                denoise(self._cond, self._noise)
+        torch.cuda.current_stream(cond.device).wait_stream(side)
+        self._graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(self._graph):
+            self._chunk = denoise(self._cond, self._noise)
+
+    def replay(self, cond: Tensor, noise: Tensor) -> Tensor:
+        """The captured denoising of these inputs (copied into the graph's buffers); a new tensor."""
+        self._cond.copy_(cond)
+        self._noise.copy_(noise)
+        self._graph.replay()
+        return self._chunk.clone()
 
 
 def _one_step(value: Any, device: torch.device, dtype: torch.dtype) -> Tensor:

@@ -1,12 +1,15 @@
 """Exporting a diffusion policy checkpoint to a deployment artifact (:mod:`doorpass.runtime.deployment`).
 
-The inference path, after merging any LoRA adapters, becomes ONNX graphs: one per camera encoder
-(uint8 frame in, preprocessing inside) and the denoiser, the whole DDIM loop of
+``fp32`` and ``int8``: the inference path, after merging any LoRA adapters, becomes ONNX graphs: one
+per camera encoder (uint8 frame in, preprocessing inside) and the denoiser, the whole DDIM loop of
 ``num_inference_steps`` unrolled with the FiLM split of :class:`doorpass.runtime.CachedTorchPredictor`
 (the step half of every block's FiLM output a constant per step, the observation half computed once).
 The initial noise is a graph input, so the caller's generator decides it and equal noise gives
 equal chunks. ``int8`` quantizes both with ONNX Runtime's static QDQ quantization (per-channel
 int8 weights, uint8 activations) calibrated on observation windows read from a store.
+
+``bf16`` and ``fp16``: the merged EMA weights are written as a policy checkpoint inside the
+artifact, which :class:`doorpass.runtime.CachedTorchPredictor` runs in that precision.
 """
 
 from __future__ import annotations
@@ -32,19 +35,21 @@ from torch import Tensor, nn
 
 import doorpass
 from doorpass.data.location import is_object_url, store_location
-from doorpass.policy.checkpoint import read_policy_info
+from doorpass.policy.checkpoint import read_policy_info, save_policy
 from doorpass.policy.diffusion import DiffusionPolicy
 from doorpass.policy.encoders import CameraEncoder, FramePreprocess
 from doorpass.policy.lora import lora_settings, merge_lora
 from doorpass.runtime.cached import CachedTorchPredictor
 from doorpass.runtime.deployment import (
+    CHECKPOINT_FOLDER,
     DENOISER_FILE,
     PRECISIONS,
+    RUNTIMES,
     DeploymentError,
     DeploymentInfo,
     write_deployment_info,
 )
-from doorpass.runtime.loading import load_for_inference
+from doorpass.runtime.loading import load_for_inference, load_predictor
 
 OPSET = 17
 """ONNX opset of the exported graphs."""
@@ -100,8 +105,9 @@ def export_deployment(
 ) -> DeploymentInfo:
     """Export the policy checkpoint ``checkpoint_dir`` (its EMA weights) to a new folder ``out_dir``.
 
-    ``precision``: ``fp32`` or ``int8`` (needs ``calibration``). With ``calibration`` the artifact is
-    also checked against the PyTorch model on store windows (``agreement`` in ``deployment.json``).
+    ``precision``: a key of :data:`doorpass.runtime.deployment.RUNTIMES` (``int8`` needs
+    ``calibration``). With ``calibration`` the artifact is also checked against the float32 PyTorch
+    model on store windows (``agreement`` in ``deployment.json``).
     ``source``: JSON-ready facts recorded as where the weights came from (run id, step; default:
     the checkpoint folder). The folder
     appears whole or not at all; an existing ``out_dir`` is refused. Raises :class:`ExportError`
@@ -109,7 +115,7 @@ def export_deployment(
     """
     out_dir = Path(out_dir)
     if precision not in PRECISIONS:
-        raise ExportError(f"unknown precision '{precision}' (known: {', '.join(PRECISIONS)}; fp16 is not built)")
+        raise ExportError(f"unknown precision '{precision}' (known: {', '.join(PRECISIONS)})")
     if precision == "int8" and calibration is None:
         raise ExportError("int8 export needs calibration windows: give the training store")
     if out_dir.exists():
@@ -122,7 +128,12 @@ def export_deployment(
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     building = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
-        encoders = _export_graphs(policy, building)
+        onnx = RUNTIMES[precision] == "onnxruntime"
+        if onnx:
+            encoders = _export_graphs(policy, building)
+        else:
+            encoders = {}
+            save_policy(building / CHECKPOINT_FOLDER, policy, extra={"deployment_precision": precision})
         calibration_record = None
         if precision == "int8":
             calibration_record = _quantize(policy, building, encoders, windows[0], calibration)
@@ -132,10 +143,11 @@ def export_deployment(
             config=policy.config,
             stats=dict(policy.stats),
             encoders=encoders,
-            denoiser=DENOISER_FILE,
+            denoiser=DENOISER_FILE if onnx else None,
+            checkpoint=None if onnx else CHECKPOINT_FOLDER,
             obs_dim=policy.obs_dim,
-            opset=OPSET,
-            onnxruntime_version=onnxruntime.__version__,
+            opset=OPSET if onnx else None,
+            onnxruntime_version=onnxruntime.__version__ if onnx else None,
             doorpass_version=doorpass.__version__,
             source=dict(source) if source is not None else {"checkpoint": str(Path(checkpoint_dir).resolve())},
             calibration=calibration_record,
@@ -373,11 +385,9 @@ def _quantize_graph(path: Path, reader: CalibrationDataReader, float_scopes: tup
 
 
 def _agreement(policy: DiffusionPolicy, folder: Path, windows: list[_Window], seed: int) -> dict[str, Any]:
-    """The artifact in ``folder`` against the PyTorch model on ``windows``, the same noise for both:
-    max and mean |difference| of the chunks in normalized action units."""
-    from doorpass.runtime.onnx_predictor import OnnxPredictor
-
-    predictor = OnnxPredictor(folder)
+    """The artifact in ``folder`` against the float32 PyTorch model on ``windows``, the same noise
+    for both: max and mean |difference| of the chunks in normalized action units."""
+    predictor = load_predictor(folder)
     scale = policy.normalizer.action_scale.numpy()
     errors = []
     for index, window in enumerate(windows):

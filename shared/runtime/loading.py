@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from pathlib import Path
 
 import torch
 
@@ -13,7 +14,7 @@ from doorpass.policy.checkpoint import CheckpointError, load_policy, read_policy
 from doorpass.policy.config import PolicyConfig
 from doorpass.policy.diffusion import DiffusionPolicy
 from doorpass.runtime.cached import CachedTorchPredictor
-from doorpass.runtime.deployment import is_deployment
+from doorpass.runtime.deployment import deployment_config, is_deployment, read_deployment
 from doorpass.runtime.predictor import ChunkPredictor, TorchPredictor
 
 
@@ -55,11 +56,19 @@ def load_predictor(
     :class:`CachedTorchPredictor` (each frame encoded at most once, FiLM split), any other policy (ACT)
     :class:`TorchPredictor`. Arguments as in :func:`load_for_inference`.
 
-    A deployment artifact folder (``deployment.json``, :mod:`doorpass.runtime.deployment`) gets an
-    :class:`doorpass.runtime.onnx_predictor.OnnxPredictor` instead: on the CPU, with the DDIM steps
-    it was exported with (``num_inference_steps`` may only repeat them).
+    A deployment artifact folder (``deployment.json``, :mod:`doorpass.runtime.deployment`) runs as
+    it was exported, with the DDIM steps it was exported with (``num_inference_steps`` may only
+    repeat them): ``fp32`` and ``int8`` get an
+    :class:`doorpass.runtime.onnx_predictor.OnnxPredictor` (the CPU only), ``bf16`` and ``fp16`` a
+    :class:`CachedTorchPredictor` in that precision on ``device`` (its denoising captured as a
+    CUDA graph on a CUDA device).
     """
     if is_deployment(directory):
+        deployment = read_deployment(directory)
+        if deployment.runtime == "torch":
+            deployment_config(directory, num_inference_steps)
+            policy = load_for_inference(Path(directory) / str(deployment.checkpoint), None, device)
+            return CachedTorchPredictor(policy, deployment.precision)
         from doorpass.runtime.onnx_predictor import load_onnx_predictor  # ONNX Runtime only when needed
 
         return load_onnx_predictor(directory, num_inference_steps, device)

@@ -34,6 +34,11 @@ class OnnxPredictor(FeatureCachePredictor):
 
     def __init__(self, directory: str | os.PathLike[str], intra_op_num_threads: int = 1) -> None:
         self.deployment: DeploymentInfo = read_deployment(directory)
+        if self.deployment.runtime != "onnxruntime":
+            raise DeploymentError(
+                f"deployment {directory} is {self.deployment.precision} on PyTorch, not ONNX: "
+                "load it with doorpass.runtime.load_predictor"
+            )
         c = self.deployment.config
         dims = {"state": c.state_dim, "action": c.action_dim}
         if c.use_privileged:
