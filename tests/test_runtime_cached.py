@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from doorpass.errors import ConfigError
 from doorpass.policy import make_policy
 from doorpass.policy.encoders import CameraEncoder
 from doorpass.policy.lora import LoraSettings, add_lora
@@ -172,7 +173,6 @@ def test_an_episode_through_the_adapter_acts_as_the_plain_model_does():
     assert len(cached.chunk_seconds) == len(plain.chunk_seconds) == 2
 
 
-
 @pytest.mark.parametrize("precision", ["bf16", "fp16"])
 @pytest.mark.parametrize("kind", ["diffusion", "state"])
 def test_half_precision_casts_the_networks_and_keeps_the_normalization(kind, precision):
@@ -194,8 +194,6 @@ def test_half_precision_casts_the_networks_and_keeps_the_normalization(kind, pre
 
 
 def test_an_unknown_precision_or_a_capture_off_cuda_is_refused():
-    from doorpass.errors import ConfigError
-
     with pytest.raises(ConfigError, match=r"unknown precision 'int4' \(known: fp32, bf16, fp16\)"):
         CachedTorchPredictor(_policy(tiny("state")), "int4")
     with pytest.raises(ConfigError, match="capture needs a CUDA device; the policy is on 'cpu'"):

@@ -174,7 +174,7 @@ def check_alias(alias: str) -> None:
 
 def _calibration_store(training_run: Any, flag: str | None, precision: str) -> str | Path | None:
     """The store int8 calibrates on (``--store``, else the run's training store), also used to check
-    any artifact against PyTorch; ``None`` for fp32 when the run's store is gone."""
+    any artifact against PyTorch; ``None`` for the other precisions when the run's store is gone."""
     text = flag or training_run.data.tags.get(DATASET_STORE_TAG)
     if text and is_object_url(text):
         return text  # opening it says what is wrong, if anything
