@@ -136,7 +136,7 @@ class CachedTorchPredictor(FeatureCachePredictor):
 
     On a CUDA device, ``capture`` (default: on CUDA) records the first chunk's denoising, from
     the conditioning and the noise to the normalized chunk, as a CUDA graph and replays it for
-    every later chunk with new inputs copied into its buffers: one launch instead of thousands.
+    every later chunk with new inputs copied into its buffers: one launch instead of one per operation.
 
     Args:
         policy: an eval-mode diffusion policy (:func:`doorpass.runtime.load_for_inference`); its
