@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from doorpass.expert.stages.machine import STAGES
 from doorpass.seeding import TUNING_SEEDS
 
 SEED = 6
@@ -41,6 +42,20 @@ def test_summary_reports_success_failures_and_statistics(tmp_path: Path):
     assert summary["max_lateral_slip"] < 0.05
     assert summary["max_contact_force"] == 0.0  # nothing of the robot reached the door in 4 s
     assert video.is_file() and video.stat().st_size > 1000
+
+
+def test_summary_counts_recoveries_by_stage_and_cause():
+    # a push during the pull on closer doors makes the expert start again on some of these doors
+    result = run_cli(
+        "--preset", "closer", "--scenario", "disturbance", "--episodes", "5", "--seed", str(SEED),
+        "--set", "episode.time_limit=20", "--json",
+    )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    causes = summary["recovery_causes"]
+    assert summary["recoveries"] > 0
+    assert sum(causes.values()) == summary["recoveries"]
+    assert all(cause.split(": ", 1)[0] in STAGES and ": " in cause for cause in causes)
 
 
 def test_unknown_scenario_is_one_line_and_exit_2():

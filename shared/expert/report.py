@@ -91,6 +91,7 @@ def summarize(metas: list, args: argparse.Namespace, seconds: float) -> dict[str
         },
         "recovered_episodes": sum(1 for m in metas if m.success and m.stats["recoveries"] > 0),
         "recoveries": total("recoveries"),
+        "recovery_causes": dict(Counter(c for s in stats for c in s["recovery_causes"]).most_common()),
         "joint_limit_events": total("joint_limit_events"),
         "collision_events": total("collision_events"),
         "breaking_collisions": sum(1 for s in stats if s["breaking_contact"] is not None),
