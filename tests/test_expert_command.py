@@ -45,15 +45,15 @@ def test_summary_reports_success_failures_and_statistics(tmp_path: Path):
 
 
 def test_summary_counts_recoveries_by_stage_and_cause():
-    # a push during the pull on closer doors makes the expert start again on some of these doors
+    # a push far stronger than the scenario's shuts the door under the hands: the expert starts again
     result = run_cli(
-        "--preset", "closer", "--scenario", "disturbance", "--episodes", "5", "--seed", str(SEED),
-        "--set", "episode.time_limit=20", "--json",
+        "--scenario", "disturbance", "--episodes", "2", "--seed", str(SEED), "--set", "episode.time_limit=20",
+        "--set", "disturbance.force=[200, 250]", "--json",
     )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     causes = summary["recovery_causes"]
-    assert summary["recoveries"] > 0
+    assert summary["recoveries"] >= 2
     assert sum(causes.values()) == summary["recoveries"]
     assert all(cause.split(": ", 1)[0] in STAGES and ": " in cause for cause in causes)
 

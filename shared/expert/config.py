@@ -265,8 +265,10 @@ class StageConfig:
     pull_match_lead: float = 0.5
     """The pulling hand's keyframe runs at most this share of ``pull_lead`` ahead of the door angle
     that matches how far the base has backed."""
-    pull_end_margin: float = 0.04
-    """The pull is done within this of ``pull_angle``, rad."""
+    pull_end_margin: float = 0.06
+    """The pull is done within this of ``pull_angle``, rad, once the base has backed all the way (the
+    arm alone does not pull a strong closer's door further: pushed during the pull, or on a size-4
+    closer, doors stopped at 0.68-0.70 rad, and a margin of 0.04 started the episode again)."""
     wide_end_margin: float = 0.05
     """The swing is done within this of ``wide_angle``, rad."""
     swing_reach_error: float = 0.03
