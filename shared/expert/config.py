@@ -163,17 +163,14 @@ class StageConfig:
     """The left hand braces the leaf's back face this far in from the free edge, m."""
     brace_height: float = 0.95
     """... at this height, m."""
-    brace_anchor: tuple[float, float] = (0.3, 0.3)
-    """While driving, the brace slides along the back face to the point nearest this base-frame
-    (forward, left) point, m."""
     brace_press: float = 0.015
-    """... with its keypoint this far inside the leaf, so it presses, m."""
+    """The brace's keypoint lies this far inside the leaf, so it presses, m."""
+    drive_brace_from_edge: float = 0.06
+    """While driving, the brace presses the back face this far in from the free edge, m."""
     brace_lost: float = 0.08
-    """IK error of the sliding brace beyond which the hand gives up the leaf, m."""
+    """IK error of the brace while driving beyond which the hand gives up the leaf, m."""
     brace_retreat: float = 0.12
     """Giving up the brace, the hand moves this far in toward the robot and rides along, m."""
-    brace_release_from_hinge: float = 0.3
-    """The sliding brace lets go when it would come this close to the hinge, m."""
     committed_x: float = -0.4
     """Base x past which the drive through goes on whatever the door does (the front of the base
     is in the doorway), m."""
@@ -249,8 +246,6 @@ class StageConfig:
     """Having let go of the leaf's edge, the right hand backs off this far along its approach, m."""
     recover_backoff: float = 0.10
     """Recovering, both hands back off this far along their approach axes, m."""
-    brace_edge_margin: float = 0.06
-    """The sliding brace stays at least this far in from the leaf's free edge, m."""
 
     # -- when a stage has succeeded or failed
     missed_grip: float = 0.97

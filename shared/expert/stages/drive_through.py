@@ -13,8 +13,9 @@ from doorpass.expert.stages.observation import Observation
 class DriveThrough(Stage):
     """Forward along a smooth curve onto the doorway's line, then straight through: no turn on the
     spot, which would swing the bracing hand off the leaf, and no corner, which the base would cut
-    and overshoot toward the latch-side jamb. The left hand's brace slides along the
-    leaf while it can; then the hand rides along off the leaf, and the leaf leans on the robot's
+    and overshoot toward the latch-side jamb. The left hand presses the leaf's back face near the
+    free edge, at the leaf's measured angle, until the base has taken it out of reach (about half
+    a second into the drive); then it rides along off the leaf, and the leaf leans on the robot's
     side as it passes."""
 
     name = "drive_through"
@@ -22,7 +23,7 @@ class DriveThrough(Stage):
     def __init__(self, context: StageContext) -> None:
         super().__init__(context)
         self.bracing = True
-        """The left hand still slides along the leaf."""
+        """The left hand still presses the leaf."""
 
     def enter(self, obs: Observation) -> None:
         s, motion = self.config, self.motion
@@ -36,8 +37,9 @@ class DriveThrough(Stage):
     def step(self, obs: Observation) -> Outcome | None:
         s, motion = self.config, self.motion
         if self.bracing:
-            motion.keyframe("left", self.keypoints.sliding_brace(obs), obs)
-            if motion.ik_error["left"] > s.brace_lost or self.keypoints.brace_at_hinge(obs):
+            brace = self.keypoints.brace(obs.door_angle, -s.brace_press, s.drive_brace_from_edge)
+            motion.keyframe("left", brace, obs)
+            if motion.ik_error["left"] > s.brace_lost:
                 # off the leaf, toward the robot, riding along; folding here would sweep into it
                 position, rotation = motion.scheduler.world_pose("left", obs.base_pose)
                 inward = yaw_rotation(obs.base_pose[2]) @ np.array([0.0, -s.brace_retreat, 0.0])

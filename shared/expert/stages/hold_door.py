@@ -45,7 +45,7 @@ class HoldDoor(Stage):
         """Beyond the free edge, behind the leaf's plane (or as near as the arm gets)."""
         s, motion = self.config, self.motion
         motion.scheduler.set_gripper("left", CLOSED)
-        motion.keyframe("left", self.keypoints.brace(self.brace_angle, s.edge_clearance), obs)
+        motion.keyframe("left", self.keypoints.brace(self.brace_angle, s.edge_clearance, s.brace_from_edge), obs)
         if not motion.reached("left", obs, s.brace_near_tol):
             self.near_since = self.steps
         if motion.reached("left", obs, s.brace_reached_tol) or self.seconds(self.near_since) > s.brace_settle_time:
@@ -54,7 +54,7 @@ class HoldDoor(Stage):
     def _press(self, obs: Observation) -> None:
         """A closed finger onto the back face, pressing."""
         s, motion = self.config, self.motion
-        motion.keyframe("left", self.keypoints.brace(self.brace_angle, -s.brace_press), obs, speed=s.contact_speed_share)
+        motion.keyframe("left", self.keypoints.brace(self.brace_angle, -s.brace_press, s.brace_from_edge), obs, speed=s.contact_speed_share)
         if motion.scheduler.arrived("left") and motion.ik_error["left"] < s.brace_press_error:
             motion.scheduler.set_gripper("right", OPEN)
             self.released_at, self.doing = self.steps, self._release_right

@@ -10,7 +10,6 @@ import numpy as np
 
 from doorpass.expert.config import StageConfig
 from doorpass.expert.door_model import DoorModel
-from doorpass.expert.geometry import yaw_rotation
 from doorpass.expert.stages.observation import Observation
 
 FINGER_OUTER = 0.011
@@ -57,33 +56,11 @@ class DoorKeypoints:
         position, leaf = door.leaf_point(local, door_angle)
         return position, leaf @ EDGE_PINCH_AXES
 
-    def brace(self, door_angle: float, behind: float):
-        """Left hand hanging down behind the leaf near its free edge, a closed finger's outer face on
-        the back face; ``behind`` m between that face and the leaf (negative: pressed into it)."""
+    def brace(self, door_angle: float, behind: float, from_edge: float):
+        """Left hand hanging down behind the leaf ``from_edge`` m in from its free edge, a closed
+        finger's outer face on the back face; ``behind`` m between that face and the leaf (negative:
+        pressed into it)."""
         s, door = self.config, self.door
-        local = np.array([FINGER_OUTER + behind, door.leaf_edge_y + s.brace_from_edge, s.brace_height])
+        local = np.array([FINGER_OUTER + behind, door.leaf_edge_y + from_edge, s.brace_height])
         position, leaf = door.leaf_point(local, door_angle)
         return position, leaf @ BRACE_AXES
-
-    def sliding_brace(self, obs: Observation):
-        """The brace slid along the back face to the point beside the robot's ``brace_anchor``,
-        pressing ``brace_press`` into the leaf, between the free edge and the hinge."""
-        s, door = self.config, self.door
-        along, leaf = self._anchor_along_leaf(obs)
-        along = float(np.clip(along, door.leaf_edge_y + s.brace_edge_margin, -s.brace_release_from_hinge))
-        local = np.array([FINGER_OUTER - s.brace_press, along, s.brace_height])
-        position, _ = door.leaf_point(local, obs.door_angle)
-        return position, leaf @ BRACE_AXES
-
-    def brace_at_hinge(self, obs: Observation) -> bool:
-        """The sliding brace would come closer than ``brace_release_from_hinge`` to the hinge."""
-        along, _ = self._anchor_along_leaf(obs)
-        return along > -self.config.brace_release_from_hinge
-
-    def _anchor_along_leaf(self, obs: Observation) -> tuple[float, np.ndarray]:
-        """Leaf-frame y (m, negative toward the free edge) of the base-frame ``brace_anchor``, and the
-        leaf's rotation (3, 3)."""
-        anchor_xy = self.config.brace_anchor
-        anchor = yaw_rotation(obs.base_pose[2]) @ np.array([*anchor_xy, 0.0]) + np.r_[obs.base_pose[:2], 0.0]
-        origin, leaf = self.door.leaf_point(np.zeros(3), obs.door_angle)
-        return float((leaf.T @ (anchor - origin))[1]), leaf
