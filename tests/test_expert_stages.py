@@ -69,6 +69,44 @@ def test_opens_the_door_and_drives_through():
     assert episode.privileged[-1, index(PRIVILEGED_NAMES, "base_x")] > 0.4
 
 
+def test_the_drive_through_brace_catches_the_leaf_the_folding_hand_kicks(monkeypatch):
+    """The right arm folds past the bracing left one without the IK keeping them apart (the left
+    would give way); its fingers kick the leaf wider, and the brace, held where the leaf was when
+    the drive began, is where the leaf comes back to. Once the fold is done the arms are kept
+    apart again."""
+    from doorpass.expert.stages.drive_through import DriveThrough
+
+    entered = []  # door angle when the drive began, rad
+    seen = []  # (door angle rad, brace angle rad, bracing, arms kept apart) each drive-through step
+    enter, step = DriveThrough.enter, DriveThrough.step
+
+    def recording_entry(self, obs):
+        entered.append(obs.door_angle)
+        enter(self, obs)
+
+    def recording(self, obs):
+        outcome = step(self, obs)
+        seen.append((obs.door_angle, self.brace_angle, self.bracing, self.motion.arms_apart))
+        return outcome
+
+    monkeypatch.setattr(DriveThrough, "enter", recording_entry)
+    monkeypatch.setattr(DriveThrough, "step", recording)
+    runner = EpisodeRunner(load_sim_config("paper"))
+    try:
+        episode = runner.run("paper", "nominal", NOMINAL_SEED, 0, render=False)
+    finally:
+        runner.close()
+    assert episode.meta.success
+    angles, brace, bracing, apart = (np.array(column) for column in zip(*seen))
+    assert len(entered) == 1
+    assert np.all(brace == brace[0]) and brace[0] == pytest.approx(entered[0] + ExpertConfig().stages.drive_brace_lead)
+    held = angles[bracing.astype(bool)]
+    assert held.max() > brace[0] + 0.1  # kicked wide by the folding hand ...
+    peak = int(np.argmax(held))
+    assert held[peak:].min() > brace[0] - 0.03  # ... and back onto the brace while it holds
+    assert not apart[0] and apart[-1]
+
+
 def test_unreachable_handle_is_a_reported_failure():
     """The grasp pose moved 0.9 m back (a user's odd preset): the episode ends with the cause."""
     config = ExpertConfig()

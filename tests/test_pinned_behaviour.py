@@ -36,6 +36,10 @@ so 80 N on each pad, the stiffness doubled) and MuJoCo's no-slip solver came to 
 step: the same stages, each of the last three one or two steps sooner, 415 steps instead of 417,
 the largest contact force 498 N instead of 334 N (the leaf landing on the robot in the drive
 through); the two collected episodes' lateral slip moved by 1e-9 m/s, the training step did not.
+It was recorded again when the drive through's brace came to hold the leaf at a fixed angle and the
+IK to let the folding right arm pass the bracing left one: the same 415 steps and stages, the
+largest contact force 389 N instead of 498 N; the collected episodes and the training step did
+not change.
 
 Record the reference again, when a change of behaviour is intended, with
 ``python tests/test_pinned_behaviour.py --record`` (and say in the commit what changed).
@@ -56,7 +60,7 @@ from doorpass.seeding import TUNING_SEEDS
 
 REFERENCE = Path(__file__).parent / "data" / "pinned"
 EXPERT_SEED = (13, 0)
-"""(collection seed, index) of the expert episode: 417 steps through every stage, a success."""
+"""(collection seed, index) of the expert episode: 415 steps through every stage, a success."""
 COLLECTION_SEED = 17
 SHORT_RENDERED = ["episode.time_limit=2.0", "images.height=24", "images.width=32"]
 

@@ -166,7 +166,10 @@ class StageConfig:
     brace_press: float = 0.015
     """The brace's keypoint lies this far inside the leaf, so it presses, m."""
     drive_brace_from_edge: float = 0.06
-    """While driving, the brace presses the back face this far in from the free edge, m."""
+    """While driving, the brace presses the back face this far in from the free edge, m ..."""
+    drive_brace_lead: float = 0.02
+    """... holding the leaf this much wider than when the drive began, rad (not following it: the
+    leaf the folding right hand kicks wider falls back onto the brace, not onto the robot)."""
     brace_lost: float = 0.08
     """IK error of the brace while driving beyond which the hand gives up the leaf, m."""
     brace_retreat: float = 0.12

@@ -13,21 +13,25 @@ from doorpass.expert.stages.observation import Observation
 class DriveThrough(Stage):
     """Forward along a smooth curve onto the doorway's line, then straight through: no turn on the
     spot, which would swing the bracing hand off the leaf, and no corner, which the base would cut
-    and overshoot toward the latch-side jamb. The left hand presses the leaf's back face near the
-    free edge, at the leaf's measured angle, until the base has taken it out of reach (about half
-    a second into the drive); then it rides along off the leaf, and the leaf leans on the robot's
-    side as it passes."""
+    and overshoot toward the latch-side jamb. The left hand braces the leaf's back face near the
+    free edge, at a fixed angle a little wider than the leaf's when the drive began: the folding
+    right hand kicks the leaf wider, and it falls back onto the brace rather than onto the robot.
+    Once the base takes the brace out of reach the hand rides along off the leaf, and the leaf
+    leans on the robot's side as it passes."""
 
     name = "drive_through"
 
     def __init__(self, context: StageContext) -> None:
         super().__init__(context)
         self.bracing = True
-        """The left hand still presses the leaf."""
+        """The left hand still braces the leaf."""
+        self.brace_angle = 0.0
+        """Door angle the brace holds, rad (a little wider than when the drive began)."""
 
     def enter(self, obs: Observation) -> None:
         s, motion = self.config, self.motion
         self.bracing = True
+        self.brace_angle = obs.door_angle + s.drive_brace_lead
         pose = obs.base_pose
         join = (pose[0] + 2 * s.drive_lead_in, s.doorway_y)
         curve = curve_onto_line(pose, join, s.drive_lead_in, s.drive_curve_points)
@@ -36,8 +40,10 @@ class DriveThrough(Stage):
 
     def step(self, obs: Observation) -> Outcome | None:
         s, motion = self.config, self.motion
+        if not motion.arms_apart and motion.joint_move_done("right", s.waypoint_joint_tol):
+            motion.arms_apart = True
         if self.bracing:
-            brace = self.keypoints.brace(obs.door_angle, -s.brace_press, s.drive_brace_from_edge)
+            brace = self.keypoints.brace(self.brace_angle, -s.brace_press, s.drive_brace_from_edge)
             motion.keyframe("left", brace, obs)
             if motion.ik_error["left"] > s.brace_lost:
                 # off the leaf, toward the robot, riding along; folding here would sweep into it
@@ -47,6 +53,7 @@ class DriveThrough(Stage):
                 self.bracing = False
         if obs.through_doorway:
             motion.stow("left")
+            motion.arms_apart = True
             return FINISHED
         in_front = obs.base_pose[0] < s.committed_x  # past it, a closing door only meets its back
         if in_front and (obs.latched or obs.door_angle < s.shut_while_driving):

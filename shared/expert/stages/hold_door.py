@@ -11,7 +11,8 @@ from doorpass.expert.stages.observation import Observation
 class HoldDoor(Stage):
     """The left hand, fingers closed and pointing down, reaches round the free edge and presses a
     finger on the leaf's back face (at the door angle found on entry); the right hand lets go,
-    backs off and folds."""
+    backs off and folds, the IK no longer keeping the arms apart (``drive_through`` keeps them
+    apart again once the fold is done)."""
 
     name = "hold_door"
 
@@ -67,5 +68,7 @@ class HoldDoor(Stage):
     def _fold_right(self, obs: Observation) -> Outcome | None:
         if not self.motion.scheduler.arrived("right"):
             return None
+        # the fold sweeps past the left shoulder: kept apart, the bracing arm would give way
         self.motion.stow("right")
+        self.motion.arms_apart = False
         return FINISHED

@@ -23,6 +23,7 @@ class Recover(Stage):
 
     def enter(self, obs: Observation) -> None:
         self.doing = self._back_off
+        self.motion.arms_apart = True
         for arm in ARMS:
             self.motion.scheduler.set_gripper(arm, OPEN)
 
