@@ -98,7 +98,9 @@ class DualArmIK:
         # the arms keep apart (hands included); their links keep off the wall, frame and leaf
         # (the hands are meant to touch the handle and the leaf)
         obstacles = _subtree_geoms(model, names.WALL_BODY) + _body_geoms(model, (names.DOOR_BODY,))
-        arms_apart = [(_body_geoms(model, links["left"] + hands["left"]), _body_geoms(model, links["right"] + hands["right"]))]
+        between_arms = [
+            (_body_geoms(model, links["left"] + hands["left"]), _body_geoms(model, links["right"] + hands["right"]))
+        ]
         off_obstacles = [(_body_geoms(model, links[arm]), obstacles) for arm in ARMS]
         joint_limits = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, velocities)]
 
@@ -110,7 +112,10 @@ class DualArmIK:
                 collision_detection_distance=config.collision_detection,
             )
 
-        self.limits = {True: joint_limits + [avoiding(arms_apart + off_obstacles)], False: joint_limits + [avoiding(off_obstacles)]}
+        self.limits = {
+            True: joint_limits + [avoiding(between_arms + off_obstacles)],
+            False: joint_limits + [avoiding(off_obstacles)],
+        }
         """The IK's limits with the arms kept apart (True) or not (False)."""
         self._q = None
         # frozen joints slightly past their range (a door leaning on its stop) would make the

@@ -55,7 +55,8 @@ class HoldDoor(Stage):
     def _press(self, obs: Observation) -> None:
         """A closed finger onto the back face, pressing."""
         s, motion = self.config, self.motion
-        motion.keyframe("left", self.keypoints.brace(self.brace_angle, -s.brace_press, s.brace_from_edge), obs, speed=s.contact_speed_share)
+        pressed = self.keypoints.brace(self.brace_angle, -s.brace_press, s.brace_from_edge)
+        motion.keyframe("left", pressed, obs, speed=s.contact_speed_share)
         if motion.scheduler.arrived("left") and motion.ik_error["left"] < s.brace_press_error:
             motion.scheduler.set_gripper("right", OPEN)
             self.released_at, self.doing = self.steps, self._release_right
