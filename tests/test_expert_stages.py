@@ -71,8 +71,8 @@ def test_opens_the_door_and_drives_through():
 
 def test_the_drive_through_brace_catches_the_leaf_the_folding_hand_kicks(monkeypatch):
     """The right arm folds past the bracing left one without the IK keeping them apart (the left
-    would give way); its fingers kick the leaf wider, and the brace, held where the leaf was when
-    the drive began, is where the leaf comes back to. Once the fold is done the arms are kept
+    would give way); its fingers kick the leaf wider, and the brace, held at a fixed angle a little
+    wider than the leaf's when the drive began, is where the leaf comes back to. Once the fold is done the arms are kept
     apart again."""
     from doorpass.expert.stages.drive_through import DriveThrough
 
