@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import mink
 import mujoco
 import numpy as np
 import pytest
@@ -94,9 +95,8 @@ def test_unreachable_target_fails_softly(world):
 
 def test_arms_keep_apart(world):
     """Both hands sent to the same point (orientation free): they come together until the
-    collision limit holds them, and the arms never touch. The same targets with the arms not kept
-    apart (``arms_apart=False``, as while the right arm folds past the bracing left one) put the
-    hands into each other. (The limit bounds the approach speed of the closest points, so the
+    collision limit holds them, and the arms never touch. The same targets without the limit put
+    the hands into each other. (The limit bounds the approach speed of the closest points, so the
     configured margin itself is not always kept: here the arms come within about 4 mm.)"""
     config = IKConfig()
     qpos = place(world, (-0.85, 0.0, 0.0), StageConfig().right_ready)
@@ -105,14 +105,14 @@ def test_arms_keep_apart(world):
     left_geoms, right_geoms = arm_geoms(world.model, "left"), arm_geoms(world.model, "right")
     fromto = np.zeros(6)
 
-    def closest_approach(ik: DualArmIK, arms_apart: bool) -> tuple[float, float]:
+    def closest_approach(ik: DualArmIK) -> tuple[float, float]:
         """(smallest distance between the arms' geoms, TCP gap at the end), m, over 40 steps."""
         ik.reset(qpos)
         targets = {arm: (meet, ik.tcp_pose("right")[1]) for arm in ARMS}
         posture = ik.arm_angles(qpos)
         smallest = np.inf
         for _ in range(40):
-            result = ik.solve(qpos, targets, posture, 0.25, free, arms_apart=arms_apart)
+            result = ik.solve(qpos, targets, posture, 0.25, free)
             assert result.solved
             data = ik.configuration.data
             distance = min(
@@ -121,8 +121,10 @@ def test_arms_keep_apart(world):
             smallest = min(smallest, distance)
         return smallest, float(np.linalg.norm(ik.tcp_pose("left")[0] - ik.tcp_pose("right")[0]))
 
-    ik = DualArmIK(world.model, config, DT)
-    smallest, gap = closest_approach(ik, arms_apart=True)
+    limited = DualArmIK(world.model, config, DT)
+    smallest, gap = closest_approach(limited)
     assert gap < 0.02  # the targets pulled the hands together: the limit is what holds them
     assert smallest > 0.0
-    assert closest_approach(ik, arms_apart=False)[0] < 0.0
+    unlimited = DualArmIK(world.model, config, DT)
+    unlimited.limits = [limit for limit in unlimited.limits if not isinstance(limit, mink.CollisionAvoidanceLimit)]
+    assert closest_approach(unlimited)[0] < 0.0

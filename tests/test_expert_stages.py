@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -69,16 +70,17 @@ def test_opens_the_door_and_drives_through():
     assert episode.privileged[-1, index(PRIVILEGED_NAMES, "base_x")] > 0.4
 
 
-def test_the_drive_through_brace_catches_the_leaf_the_folding_hand_kicks(monkeypatch):
-    """The right arm folds past the bracing left one without the IK keeping them apart (the left
-    would give way); its fingers kick the leaf wider, and the brace, held at a fixed angle a little
-    wider than the leaf's when the drive began, is where the leaf comes back to. Once the fold is done the arms are kept
-    apart again."""
+def test_the_folding_hand_leaves_the_leaf_on_the_brace_and_the_brace_widens_it_before_the_drive(monkeypatch):
+    """Having let go of the edge, the right hand steps off the back face before it folds: it
+    brushes the leaf at most, no kick; and the base stands still until the left hand has pushed
+    the leaf ``drive_brace_lead`` wider than it was when the drive-through began, then sets off."""
     from doorpass.expert.stages.drive_through import DriveThrough
+    from doorpass.sim import names
 
-    entered = []  # door angle when the drive began, rad
-    seen = []  # (door angle rad, brace angle rad, bracing, arms kept apart) each drive-through step
-    enter, step = DriveThrough.enter, DriveThrough.step
+    entered = []  # door angle when the drive-through stage began, rad
+    seen = []  # (door angle rad, brace angle rad, base speed m/s, driving) each drive-through step
+    hand_on_leaf = [0.0]  # largest right-hand/leaf contact force once the hand has let go, N
+    enter, step, act = DriveThrough.enter, DriveThrough.step, DoorExpert.act
 
     def recording_entry(self, obs):
         entered.append(obs.door_angle)
@@ -86,25 +88,40 @@ def test_the_drive_through_brace_catches_the_leaf_the_folding_hand_kicks(monkeyp
 
     def recording(self, obs):
         outcome = step(self, obs)
-        seen.append((obs.door_angle, self.brace_angle, self.bracing, self.motion.arms_apart))
+        seen.append((obs.door_angle, self.brace_angle, obs.base_speed, self.driving))
         return outcome
+
+    def watching(self):
+        action = act(self)
+        let_go = self.stage == "drive_through" or (
+            self.stage == "hold_door" and self.stages["hold_door"].doing.__name__ in ("_step_off_leaf", "_fold_right")
+        )
+        model, data = self.world.model, self.world.data
+        hand = {model.body(name).id for name in (names.gripper_body("right"),) + names.finger_bodies("right")}
+        leaf = model.body(names.DOOR_BODY).id
+        force = np.zeros(6)
+        for k, contact in enumerate(data.contact[: data.ncon]):
+            bodies = {int(model.geom_bodyid[contact.geom1]), int(model.geom_bodyid[contact.geom2])}
+            if let_go and leaf in bodies and bodies & hand:
+                mujoco.mj_contactForce(model, data, k, force)
+                hand_on_leaf[0] = max(hand_on_leaf[0], float(force[0]))
+        return action
 
     monkeypatch.setattr(DriveThrough, "enter", recording_entry)
     monkeypatch.setattr(DriveThrough, "step", recording)
+    monkeypatch.setattr(DoorExpert, "act", watching)
     runner = EpisodeRunner(load_sim_config("paper"))
     try:
         episode = runner.run("paper", "nominal", NOMINAL_SEED, 0, render=False)
     finally:
         runner.close()
     assert episode.meta.success
-    angles, brace, bracing, apart = (np.array(column) for column in zip(*seen))
-    assert len(entered) == 1
-    assert np.all(brace == brace[0]) and brace[0] == pytest.approx(entered[0] + ExpertConfig().stages.drive_brace_lead)
-    held = angles[bracing.astype(bool)]
-    assert held.max() > brace[0] + 0.1  # kicked wide by the folding hand ...
-    peak = int(np.argmax(held))
-    assert held[peak:].min() > brace[0] - 0.03  # ... and back onto the brace while it holds
-    assert not apart[0] and apart[-1]
+    angles, brace, speed, driving = (np.array(column) for column in zip(*seen))
+    assert len(entered) == 1 and brace[0] == pytest.approx(entered[0] + ExpertConfig().stages.drive_brace_lead)
+    assert hand_on_leaf[0] < 150.0  # a brush (folded from the edge, the hand kicked it at 300-600 N)
+    set_off = int(np.argmax(driving))
+    assert set_off > 0 and np.all(speed[:set_off] < 0.02)  # stood still while the brace pushed
+    assert angles[set_off] > entered[0] + 0.5 * ExpertConfig().stages.drive_brace_lead
 
 
 def test_unreachable_handle_is_a_reported_failure():

@@ -39,7 +39,11 @@ through); the two collected episodes' lateral slip moved by 1e-9 m/s, the traini
 It was recorded again when the drive through's brace came to hold the leaf at a fixed angle and the
 IK to let the folding right arm pass the bracing left one: the same 415 steps and stages, the
 largest contact force 389 N instead of 498 N; the collected episodes and the training step did
-not change.
+not change. It was recorded again when the right hand came to step off the leaf before it folds,
+the brace to push the leaf wider before the base sets off and the drive's curve to be longer: the
+same stages, ``drive_through`` 6 steps and ``clear`` 18 steps later, 433 steps instead of 415, the
+largest contact force 353 N instead of 389 N; the collected episodes and the training step did not
+change.
 
 Record the reference again, when a change of behaviour is intended, with
 ``python tests/test_pinned_behaviour.py --record`` (and say in the commit what changed).

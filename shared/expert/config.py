@@ -134,10 +134,11 @@ class StageConfig:
     doorway_y: float = 0.08
     """Lateral position the base drives through the doorway at, m (the opened leaf lies along the
     hinge side, y > 0.4; the latch-side jamb is at y = -0.45)."""
-    drive_lead_in: float = 0.3
+    drive_lead_in: float = 0.45
     """The drive through curves onto the doorway's line, which it joins twice this far ahead of
     where it starts (in x), leaving along the base's heading and arriving along the line, its
-    tangents this long, m."""
+    tangents this long, m (a shorter curve turns the base fast enough to swing the brace off the
+    leaf)."""
     drive_speed: float = 0.32
     """Speed of the drive through, m/s."""
     exit_base_x: float = 0.85
@@ -167,9 +168,9 @@ class StageConfig:
     """The brace's keypoint lies this far inside the leaf, so it presses, m."""
     drive_brace_from_edge: float = 0.06
     """While driving, the brace presses the back face this far in from the free edge, m ..."""
-    drive_brace_lead: float = 0.02
-    """... holding the leaf this much wider than when the drive began, rad (not following it: the
-    leaf the folding right hand kicks wider falls back onto the brace, not onto the robot)."""
+    drive_brace_lead: float = 0.10
+    """... having pushed the leaf this much wider than ``hold_door`` left it before the base sets
+    off, rad (a strong closer would otherwise hold the leaf where the left shoulder meets it)."""
     brace_lost: float = 0.08
     """IK error of the brace while driving beyond which the hand gives up the leaf, m."""
     brace_retreat: float = 0.12
@@ -247,6 +248,8 @@ class StageConfig:
     """Leaving the lever, a hand backs out this far along its approach axis, m."""
     release_backoff: float = 0.06
     """Having let go of the leaf's edge, the right hand backs off this far along its approach, m."""
+    fold_clearance: float = 0.12
+    """... then steps this far off the leaf's back face before it folds, m."""
     recover_backoff: float = 0.10
     """Recovering, both hands back off this far along their approach axes, m."""
 
@@ -275,6 +278,9 @@ class StageConfig:
     """The brace presses the leaf once the left hand's IK error is below this, m."""
     recover_release_time: float = 1.0
     """Recovering, the hands back off for this long after letting go before they fold, s."""
+    recover_shut_angle: float = 0.2
+    """Recovering, the approach starts again once the door has swung this near shut, rad (the last
+    part, the closer's latching zone, is slow)."""
 
     # -- the base while the door is swung and driven through
     swing_yaw_tol: float = 0.03

@@ -98,25 +98,18 @@ class DualArmIK:
         # the arms keep apart (hands included); their links keep off the wall, frame and leaf
         # (the hands are meant to touch the handle and the leaf)
         obstacles = _subtree_geoms(model, names.WALL_BODY) + _body_geoms(model, (names.DOOR_BODY,))
-        between_arms = [
-            (_body_geoms(model, links["left"] + hands["left"]), _body_geoms(model, links["right"] + hands["right"]))
-        ]
-        off_obstacles = [(_body_geoms(model, links[arm]), obstacles) for arm in ARMS]
-        joint_limits = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, velocities)]
-
-        def avoiding(pairs):
-            return mink.CollisionAvoidanceLimit(
+        pairs = [(_body_geoms(model, links["left"] + hands["left"]), _body_geoms(model, links["right"] + hands["right"]))]
+        pairs += [(_body_geoms(model, links[arm]), obstacles) for arm in ARMS]
+        self.limits = [
+            mink.ConfigurationLimit(model),
+            mink.VelocityLimit(model, velocities),
+            mink.CollisionAvoidanceLimit(
                 model,
                 geom_pairs=pairs,
                 minimum_distance_from_collisions=config.collision_margin,
                 collision_detection_distance=config.collision_detection,
-            )
-
-        self.limits = {
-            True: joint_limits + [avoiding(between_arms + off_obstacles)],
-            False: joint_limits + [avoiding(off_obstacles)],
-        }
-        """The IK's limits with the arms kept apart (True) or not (False)."""
+            ),
+        ]
         self._q = None
         # frozen joints slightly past their range (a door leaning on its stop) would make the
         # configuration limit infeasible: the IK sees them clipped into range
@@ -150,7 +143,6 @@ class DualArmIK:
         lift: float,
         orientation_weights: dict[str, np.ndarray] | None = None,
         joint_space: frozenset[str] = frozenset(),
-        arms_apart: bool = True,
     ) -> IKResult:
         """Joint targets moving each TCP toward ``targets[arm] = (position (3,), rotation (3, 3))``.
 
@@ -159,8 +151,7 @@ class DualArmIK:
         ``orientation_weights[arm]`` (3,) scales the orientation cost about the TCP's own x, y, z
         axes (0 leaves a rotation free, e.g. about the closing axis when grasping a lever).
         Arms in ``joint_space`` ignore their target and move straight to their posture (folding,
-        unfolding: large moves that task-space IK would get stuck in). ``arms_apart`` False drops
-        the distance kept between the two arms (each still keeps off the wall, frame and leaf).
+        unfolding: large moves that task-space IK would get stuck in).
         """
         q = self._q.copy()
         keep = np.ones(self.model.nq, dtype=bool)
@@ -199,7 +190,7 @@ class DualArmIK:
                     step_dt,
                     "daqp",
                     damping=self.config.damping,
-                    limits=self.limits[arms_apart],
+                    limits=self.limits,
                     constraints=[self._freeze],
                 )
             except mink.exceptions.NoSolutionFound:

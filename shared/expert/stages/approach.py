@@ -13,7 +13,8 @@ class Approach(Stage):
     """The base turns to face the door and drives to the unfolding pose (``unfold_clearance``
     behind the grasp pose: unfolding sweeps the hand wide, clear of the leaf), the right arm
     unfolds in joint space, the base creeps on to the grasp pose and the hand goes to its
-    pre-grasp keypoint. After a recovery the arm is already unfolded: straight to the grasp pose."""
+    pre-grasp keypoint. After a recovery the arm is already unfolded: straight to the grasp pose,
+    the hand going for the lever once the door has latched."""
 
     name = "approach"
 
@@ -56,6 +57,8 @@ class Approach(Stage):
 
     def _to_pregrasp(self, obs: Observation) -> Outcome | None:
         s, motion = self.config, self.motion
+        if not obs.latched:  # after a recovery the door may still be swinging shut
+            return None
         motion.keyframe("right", self.keypoints.lever("right", 0.0, 0.0, s.pregrasp_standoff), obs)
         if motion.base_arrived(obs, s.base_position_tol) and motion.scheduler.arrived("right"):
             return FINISHED

@@ -1,6 +1,8 @@
-"""``hold_door``: the left hand braces the leaf's back face; the right lets go and folds."""
+"""``hold_door``: the left hand braces the leaf's back face; the right lets go and steps away."""
 
 from __future__ import annotations
+
+import numpy as np
 
 from doorpass.expert.stages.base import FINISHED, Outcome, NeedsRecovery, Stage, StageContext
 from doorpass.expert.stages.keypoints import PUSH_FREE_AXIS
@@ -11,8 +13,9 @@ from doorpass.expert.stages.observation import Observation
 class HoldDoor(Stage):
     """The left hand, fingers closed and pointing down, reaches round the free edge and presses a
     finger on the leaf's back face (at the door angle found on entry); the right hand lets go,
-    backs off and folds, the IK no longer keeping the arms apart (``drive_through`` keeps them
-    apart again once the fold is done)."""
+    backs off the edge, steps ``fold_clearance`` off the back face toward the robot and starts to
+    fold from there (folded from the edge, its path would sweep back over the edge and kick the
+    leaf off the brace)."""
 
     name = "hold_door"
 
@@ -64,12 +67,19 @@ class HoldDoor(Stage):
     def _release_right(self, obs: Observation) -> None:
         if self.seconds(self.released_at) > self.config.release_settle:
             self.motion.keyframe("right", self.motion.backed_off("right", obs, self.config.release_backoff), obs)
+            self.doing = self._step_off_leaf
+
+    def _step_off_leaf(self, obs: Observation) -> None:
+        motion = self.motion
+        if motion.scheduler.arrived("right"):
+            position, rotation = motion.scheduler.world_pose("right", obs.base_pose)
+            motion.weights["right"] = np.zeros(3)  # any heading: only the way out matters
+            off_leaf = self.keypoints.back_face_normal(obs.door_angle) * self.config.fold_clearance
+            motion.keyframe("right", (position + off_leaf, rotation), obs)
             self.doing = self._fold_right
 
     def _fold_right(self, obs: Observation) -> Outcome | None:
         if not self.motion.scheduler.arrived("right"):
             return None
-        # the fold sweeps past the left shoulder: kept apart, the bracing arm would give way
         self.motion.stow("right")
-        self.motion.arms_apart = False
         return FINISHED

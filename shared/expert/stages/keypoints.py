@@ -56,6 +56,12 @@ class DoorKeypoints:
         position, leaf = door.leaf_point(local, door_angle)
         return position, leaf @ EDGE_PINCH_AXES
 
+    def back_face_normal(self, door_angle: float) -> np.ndarray:
+        """World unit vector (3,) out of the leaf's back face (toward a robot that has swung the
+        door wide) at ``door_angle`` rad."""
+        _, leaf = self.door.leaf_point(np.zeros(3), door_angle)
+        return leaf[:, 0].copy()
+
     def brace(self, door_angle: float, behind: float, from_edge: float):
         """Left hand hanging down behind the leaf ``from_edge`` m in from its free edge, a closed
         finger's outer face on the back face; ``behind`` m between that face and the leaf (negative:

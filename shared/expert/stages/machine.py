@@ -218,7 +218,6 @@ class DoorExpert:
             motion.scheduler.lift.value,
             motion.weights,
             frozenset(motion.joint_space),
-            motion.arms_apart,
         )
         solved = time.perf_counter()
         if not result.solved:

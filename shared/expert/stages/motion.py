@@ -54,9 +54,6 @@ class RobotMotion:
         """Arm -> (3,) IK orientation weights about the TCP's x, y, z."""
         self.joint_space: set[str] = set()
         """Arms moving in joint space straight to their posture (folding, unfolding)."""
-        self.arms_apart = True
-        """The IK keeps a distance between the arms (not while the right arm folds past the left
-        one bracing the leaf: the left would be pushed off it)."""
         self.ik_arms = {arm: np.zeros(len(self.home_posture[arm])) for arm in ARMS}
         """Arm -> (6,) joint targets of the last IK solution, rad."""
         self.ik_error = {arm: 0.0 for arm in ARMS}
@@ -70,7 +67,6 @@ class RobotMotion:
         self.mpc.reset()
         self.weights = {arm: np.ones(3) for arm in ARMS}
         self.joint_space = set()
-        self.arms_apart = True
         self.ik_arms = self.ik.arm_angles(obs.qpos)
         self.ik_error = {arm: 0.0 for arm in ARMS}
         self.posture = dict(self.home_posture)

@@ -1,4 +1,4 @@
-"""``recover``: let go, fold, wait for the door to shut, then start again from ``approach``."""
+"""``recover``: let go, fold, wait for the door to swing shut, then start again from ``approach``."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ from doorpass.layout import ARMS
 class Recover(Stage):
     """Both hands open and back off; after ``recover_release_time`` the left arm folds and the
     right goes straight back to its reaching posture (the next approach skips the unfolding), the
-    base stops; done once the door is shut and latched and both hands are where they were sent."""
+    base stops; done once both arms are there and the door has swung within
+    ``recover_shut_angle`` of shut (the approach drives while it latches and reaches for the lever
+    once it has)."""
 
     name = "recover"
 
@@ -23,7 +25,6 @@ class Recover(Stage):
 
     def enter(self, obs: Observation) -> None:
         self.doing = self._back_off
-        self.motion.arms_apart = True
         for arm in ARMS:
             self.motion.scheduler.set_gripper(arm, OPEN)
 
@@ -42,9 +43,13 @@ class Recover(Stage):
             motion.weights["right"] = np.ones(3)
             motion.joint_move("right", self.config.right_ready)
             motion.mpc.stop()
-            self.doing = self._wait_for_latch
+            self.doing = self._wait_for_door
 
-    def _wait_for_latch(self, obs: Observation) -> Outcome | None:
-        if obs.latched and all(self.motion.scheduler.arrived(arm) for arm in ARMS):
+    def _wait_for_door(self, obs: Observation) -> Outcome | None:
+        s, motion = self.config, self.motion
+        arms_there = all(
+            motion.scheduler.arrived(arm) and motion.joint_move_done(arm, s.waypoint_joint_tol) for arm in ARMS
+        )
+        if arms_there and (obs.latched or obs.door_angle < s.recover_shut_angle):
             return FINISHED
         return None
