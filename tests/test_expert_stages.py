@@ -157,6 +157,28 @@ def test_door_pushed_shut_sends_the_expert_back():
     assert any("pulling" in cause for cause in stats["recovery_causes"])
 
 
+def test_after_a_recovery_the_base_sets_off_while_the_closer_latches_the_door():
+    """A closer's door torn out of the hand by the scenario's own push (``real`` episode 1 of
+    ``DISTURBANCE_SEED``): the approach begins again once the door has swung within
+    ``recover_shut_angle`` of shut, before it has latched, and the hand goes for the lever only
+    once it has."""
+    runner = EpisodeRunner(load_sim_config("real"))
+    try:
+        episode = runner.run("real", "disturbance", DISTURBANCE_SEED, 1, render=False)
+    finally:
+        runner.close()
+    assert episode.meta.success
+    stages = stage_names(episode)
+    back = stages.index("recover")
+    assert stages[back + 1 : back + 3] == ["approach", "reach"]
+    first_step = [step for _, step in episode.meta.stage_timeline]
+    latched = episode.privileged[:, index(PRIVILEGED_NAMES, "latched")] > 0.5
+    door_angle = episode.privileged[:, index(PRIVILEGED_NAMES, "door_angle")]
+    approach, reach = first_step[back + 1], first_step[back + 2]
+    assert not latched[approach] and door_angle[approach] < ExpertConfig().stages.recover_shut_angle
+    assert latched[reach]
+
+
 def test_too_many_recoveries_end_the_episode():
     """With no recovery allowed, the first door pushed shut fails the episode where it happened."""
     config = ExpertConfig()

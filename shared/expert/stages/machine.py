@@ -18,11 +18,12 @@ the roles below swap arms there. Stages, in order (``STAGES``):
   lets go and becomes a guard at the robot's side; the right hand swings the door wide while the
   base turns to keep the edge in front of it.
 - ``hold_door``: the left hand reaches round the free edge and braces the leaf's back face; the
-  right hand lets go and folds.
-- ``drive_through``: the base lines up with the doorway and drives through; the left brace slides
-  along the leaf, then the left arm rides along as a guard.
+  right hand lets go, steps off the leaf and folds.
+- ``drive_through``: the left hand pushes the leaf a little wider; the base lines up with the
+  doorway and drives through, the brace holding the leaf until it is out of reach, then the left
+  arm rides along as a guard.
 - ``clear``: past the wall, the arms fold and the base stops.
-- ``recover``: let go, fold, wait for the door to shut, and start again from ``approach``.
+- ``recover``: let go, fold, wait for the door to swing shut, and start again from ``approach``.
 
 Recovery: the stages that hold the door check it against what they expect. A grasp that slipped
 (the hand far from its lever keypoint), a missed grasp or a door pushed shut (its angle well below
