@@ -198,7 +198,8 @@ def test_every_measurement_of_the_experts_reference_episode_passes_the_codec():
     recorded = np.load(Path(__file__).parent / "data" / "pinned" / "expert.npz", allow_pickle=False)
     states, privileged = recorded["state"], recorded["privileged"]
     right_gripper = states[:, STATE_NAMES.index("right_gripper")]
-    assert right_gripper.min() < -0.1, "the episode must reach the fingers' overtravel this test is about"
+    # past the open end of the travel (0): -0.05 here, -0.65 seen where the leaf pressed the hand
+    assert right_gripper.min() < -0.03, "the episode must reach the fingers' overtravel this test is about"
     for step, (state, world) in enumerate(zip(states, privileged, strict=True)):
         message = observation(seq=step, state=state, privileged=world)
         decoded = decode_observation(encode_observation(message))
