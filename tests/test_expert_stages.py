@@ -28,6 +28,15 @@ def stage_names(episode) -> list[str]:
     return [stage for stage, _ in episode.meta.stage_timeline]
 
 
+def one_episode(preset: str, scenario: str, seed: int, index: int, overrides=(), config: ExpertConfig | None = None):
+    """Episode ``index`` of collection ``seed`` on a world of its own (closed after), cameras off."""
+    runner = EpisodeRunner(load_sim_config(preset, list(overrides)), config)
+    try:
+        return runner.run(preset, scenario, seed, index, render=False)
+    finally:
+        runner.close()
+
+
 @pytest.fixture(scope="module")
 def runner() -> EpisodeRunner:
     runner = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=30"]))
@@ -40,11 +49,7 @@ def test_the_seeds_here_were_not_used_for_tuning():
 
 
 def test_opens_the_door_and_drives_through():
-    runner = EpisodeRunner(load_sim_config("paper"))
-    try:
-        episode = runner.run("paper", "nominal", NOMINAL_SEED, 0, render=False)
-    finally:
-        runner.close()
+    episode = one_episode("paper", "nominal", NOMINAL_SEED, 0)
     episode.validate()
     meta = episode.meta
     assert meta.success and meta.failure is None
@@ -110,11 +115,7 @@ def test_the_folding_hand_leaves_the_leaf_on_the_brace_and_the_brace_widens_it_b
     monkeypatch.setattr(DriveThrough, "enter", recording_entry)
     monkeypatch.setattr(DriveThrough, "step", recording)
     monkeypatch.setattr(DoorExpert, "act", watching)
-    runner = EpisodeRunner(load_sim_config("paper"))
-    try:
-        episode = runner.run("paper", "nominal", NOMINAL_SEED, 0, render=False)
-    finally:
-        runner.close()
+    episode = one_episode("paper", "nominal", NOMINAL_SEED, 0)
     assert episode.meta.success
     angles, brace, speed, driving = (np.array(column) for column in zip(*seen))
     assert len(entered) == 1 and brace[0] == pytest.approx(entered[0] + ExpertConfig().stages.drive_brace_lead)
@@ -129,11 +130,7 @@ def test_unreachable_handle_is_a_reported_failure():
     config = ExpertConfig()
     config.stages.grasp_base_x = -1.75
     config.stages.unfold_clearance = 0.0
-    runner = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=30"]), config)
-    try:
-        episode = runner.run("paper", "nominal", NOMINAL_SEED, 1, render=False)
-    finally:
-        runner.close()
+    episode = one_episode("paper", "nominal", NOMINAL_SEED, 1, ["episode.time_limit=30"], config=config)
     assert not episode.meta.success
     assert episode.meta.failure.startswith("reach: handle out of reach")
     assert episode.steps < 300  # reported as soon as it is known, no waiting for the time limit
@@ -142,11 +139,7 @@ def test_unreachable_handle_is_a_reported_failure():
 def test_door_pushed_shut_sends_the_expert_back():
     """A push shuts the door while it is pulled open and tears the lever out of the hand: the
     expert notices, lets go, and starts again from the approach instead of carrying on."""
-    runner = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=30", HARD_PUSH]))
-    try:
-        episode = runner.run("paper", "disturbance", DISTURBANCE_SEED, 0, render=False)
-    finally:
-        runner.close()
+    episode = one_episode("paper", "disturbance", DISTURBANCE_SEED, 0, ["episode.time_limit=30", HARD_PUSH])
     stats = episode.meta.stats
     assert stats["push_started"] is not None
     assert stats["recoveries"] >= 1
@@ -162,11 +155,7 @@ def test_after_a_recovery_the_base_sets_off_while_the_closer_latches_the_door():
     ``DISTURBANCE_SEED``): the approach begins again once the door has swung within
     ``recover_shut_angle`` of shut, before it has latched, and the hand goes for the lever only
     once it has."""
-    runner = EpisodeRunner(load_sim_config("real"))
-    try:
-        episode = runner.run("real", "disturbance", DISTURBANCE_SEED, 1, render=False)
-    finally:
-        runner.close()
+    episode = one_episode("real", "disturbance", DISTURBANCE_SEED, 1)
     assert episode.meta.success
     stages = stage_names(episode)
     back = stages.index("recover")
@@ -183,11 +172,8 @@ def test_too_many_recoveries_end_the_episode():
     """With no recovery allowed, the first door pushed shut fails the episode where it happened."""
     config = ExpertConfig()
     config.stages.max_recoveries = 0
-    runner = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=30", HARD_PUSH]), config)
-    try:
-        episode = runner.run("paper", "disturbance", DISTURBANCE_SEED, 0, render=False)
-    finally:
-        runner.close()
+    overrides = ["episode.time_limit=30", HARD_PUSH]
+    episode = one_episode("paper", "disturbance", DISTURBANCE_SEED, 0, overrides, config=config)
     meta = episode.meta
     assert not meta.success
     assert meta.failure.startswith("pull_open: gave up after 0 recoveries (")
@@ -199,11 +185,7 @@ def test_a_stage_over_its_timeout_ends_the_episode():
     """The approach takes about 6 s; with a 2 s stage timeout the episode ends in it."""
     config = ExpertConfig()
     config.stages.stage_timeout = 2.0
-    short = EpisodeRunner(load_sim_config("paper", ["episode.time_limit=10"]), config)
-    try:
-        episode = short.run("paper", "nominal", NOMINAL_SEED, 0, render=False)
-    finally:
-        short.close()
+    episode = one_episode("paper", "nominal", NOMINAL_SEED, 0, ["episode.time_limit=10"], config=config)
     assert episode.meta.failure == "approach: timed out"
     assert stage_names(episode) == ["approach"]
     assert episode.steps == 22  # the 22nd step finds the stage 2.1 s old (the step is recorded)
