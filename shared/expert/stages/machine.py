@@ -213,12 +213,7 @@ class DoorExpert:
         targets = {arm: motion.scheduler.world_pose(arm, pose) for arm in ARMS}
         scheduled = time.perf_counter()
         result = motion.ik.solve(
-            obs.qpos,
-            targets,
-            motion.posture,
-            motion.scheduler.lift.value,
-            motion.weights,
-            frozenset(motion.joint_space),
+            obs.qpos, targets, motion.posture, motion.scheduler.lift.value, motion.weights, frozenset(motion.joint_space)
         )
         solved = time.perf_counter()
         if not result.solved:
