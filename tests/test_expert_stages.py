@@ -13,7 +13,7 @@ from doorpass.layout import CAMERAS, PRIVILEGED_NAMES, index
 from doorpass.seeding import TUNING_SEEDS, scene_seed
 from doorpass.sim.config import load_sim_config
 from doorpass.sim.scene import draw_scene
-from doorpass.sim.world import DoorWorld
+from doorpass.sim.world import DoorWorld, home_arm_pose
 
 NOMINAL_SEED = 777
 """Collection seed of the nominal episodes here, one the expert was never tuned on."""
@@ -125,6 +125,41 @@ def test_the_folding_hand_leaves_the_leaf_on_the_brace_and_the_brace_widens_it_b
     assert angles[set_off] > entered[0] + 0.5 * ExpertConfig().stages.drive_brace_lead
 
 
+def test_the_left_arm_unfolds_while_the_door_is_pulled_and_goes_straight_on_to_the_lever(monkeypatch):
+    """Folded while the pull begins (off the opening leaf), the left arm unfolds toward the lever
+    once the door is past ``left_unfold_share`` of ``pull_angle``; the hand-over goes on from
+    there, never back toward the folded pose."""
+    from doorpass.sim import names
+
+    stages = ExpertConfig().stages
+    seen = []  # (stage, door angle rad, left arm joint targets (6,) rad, left arm on the leaf) per step
+    act = DoorExpert.act
+
+    def watching(self):
+        action = act(self)
+        model, data = self.world.model, self.world.data
+        arm = {model.body(name).id for name in names.arm_bodies("left") + (names.gripper_body("left"),)}
+        leaf = model.body(names.DOOR_BODY).id
+        pairs = ({int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])} for c in data.contact[: data.ncon])
+        touching = any(leaf in bodies and bodies & arm for bodies in pairs)
+        seen.append((self.stage, self.observe().door_angle, self.motion.ik_arms["left"].copy(), touching))
+        return action
+
+    monkeypatch.setattr(DoorExpert, "act", watching)
+    episode = one_episode("paper", "nominal", NOMINAL_SEED, 0)
+    assert episode.meta.success
+    home = home_arm_pose("left")["left"]  # the paper's door is left-hinged
+    ready = np.array(stages.left_ready)
+    pull = [(angle, joints, touching) for stage, angle, joints, touching in seen if stage == "pull_open"]
+    early = [joints for angle, joints, _ in pull if angle < 0.9 * stages.left_unfold_share * stages.pull_angle]
+    assert early and max(np.abs(joints - home).max() for joints in early) < 0.02  # held folded
+    assert not any(touching for _, _, touching in pull)
+    to_ready = [np.abs(joints - ready).max() for stage, _, joints, _ in seen if stage == "handover"]
+    assert to_ready[0] < np.abs(home - ready).max() / 2  # more than half the way there at the hand-over
+    unfolding = to_ready[: int(np.argmax(np.array(to_ready) < stages.joint_move_tol)) + 1]
+    assert np.all(np.diff(unfolding) <= 1e-6)  # no fold on the way
+
+
 def test_unreachable_handle_is_a_reported_failure():
     """The grasp pose moved 0.9 m back (a user's odd preset): the episode ends with the cause."""
     config = ExpertConfig()
@@ -150,13 +185,27 @@ def test_door_pushed_shut_sends_the_expert_back():
     assert any("pulling" in cause for cause in stats["recovery_causes"])
 
 
-def test_after_a_recovery_the_base_sets_off_while_the_closer_latches_the_door():
-    """A closer's door torn out of the hand by the scenario's own push (``real`` episode 1 of
-    ``DISTURBANCE_SEED``): the approach begins again once the door has swung within
-    ``recover_shut_angle`` of shut, before it has latched, and the hand goes for the lever only
-    once it has."""
+def test_a_pull_that_stalls_near_its_end_goes_on_to_the_hand_over():
+    """``real`` episode 1 of ``DISTURBANCE_SEED``: the closer holds the door short of the pull's
+    end margin; within ``pull_stall_margin`` of ``pull_angle`` the hand-over goes on from there,
+    no new attempt."""
+    stages = ExpertConfig().stages
     episode = one_episode("real", "disturbance", DISTURBANCE_SEED, 1)
+    assert episode.meta.success and episode.meta.stats["recoveries"] == 0
+    handover = dict(episode.meta.stage_timeline)["handover"]
+    door_angle = episode.privileged[handover, index(PRIVILEGED_NAMES, "door_angle")]
+    assert stages.pull_angle - stages.pull_stall_margin <= door_angle < stages.pull_angle - stages.pull_end_margin
+
+
+def test_after_a_recovery_the_base_sets_off_while_the_closer_latches_the_door():
+    """The same stalled pull started again (``pull_stall_margin`` 0): the approach begins again
+    once the door has swung within ``recover_shut_angle`` of shut, before it has latched, and the
+    hand goes for the lever only once it has."""
+    config = ExpertConfig()
+    config.stages.pull_stall_margin = 0.0
+    episode = one_episode("real", "disturbance", DISTURBANCE_SEED, 1, config=config)
     assert episode.meta.success
+    assert episode.meta.stats["recovery_causes"] == ["pull_open: door stopped following the pull"]
     stages = stage_names(episode)
     back = stages.index("recover")
     assert stages[back + 1 : back + 3] == ["approach", "reach"]

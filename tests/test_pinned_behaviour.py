@@ -43,7 +43,15 @@ not change. It was recorded again when the right hand came to step off the leaf 
 the brace to push the leaf wider before the base sets off and the drive's curve to be longer: the
 same stages, ``drive_through`` 6 steps and ``clear`` 18 steps later, 433 steps instead of 415, the
 largest contact force 353 N instead of 389 N; the collected episodes and the training step did not
-change.
+change. It was recorded again when the approach came to hold both folded arms in joint space
+(their task-space targets had stayed where the base left them, dragging the arms toward their
+joint limits), the left arm to stay folded while the pull begins and unfold toward the lever
+during its second part (it went out to a guard pose, then folded and unfolded again in the
+hand-over), and a pull stalled near its end to go on to the hand-over: the same stages,
+``reach`` to ``handover`` 2 steps later, ``push_open`` and every later stage 32-36 steps sooner,
+401 steps instead of 433, the largest contact force 371 N instead of 353 N; the two collected
+episodes (2 s of the approach) then count no joint-limit events (17 and 18 before) and a hundredth
+of the sideways slip; the training step did not change.
 
 Record the reference again, when a change of behaviour is intended, with
 ``python tests/test_pinned_behaviour.py --record`` (and say in the commit what changed).
@@ -64,7 +72,7 @@ from doorpass.seeding import TUNING_SEEDS
 
 REFERENCE = Path(__file__).parent / "data" / "pinned"
 EXPERT_SEED = (13, 0)
-"""(collection seed, index) of the expert episode: 415 steps through every stage, a success."""
+"""(collection seed, index) of the expert episode: 401 steps through every stage, a success."""
 COLLECTION_SEED = 17
 SHORT_RENDERED = ["episode.time_limit=2.0", "images.height=24", "images.width=32"]
 

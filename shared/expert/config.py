@@ -189,6 +189,10 @@ class StageConfig:
     """Right arm joints (rad) in front of the handle, unfolded to in joint space before reaching."""
     left_ready: tuple[float, ...] = (-0.57, 0.02, -2.15, -2.31, -1.76, 1.64)
     """Left arm joints (rad) in front of the opened door's lever, before the hand-over."""
+    left_unfold_share: float = 0.6
+    """The left arm stays folded while the door is pulled open until the door is past this share
+    of ``pull_angle``, then unfolds to ``left_ready`` (unfolded earlier, it meets the opening leaf
+    or the pulling arm)."""
     stall_time: float = 2.5
     """A door that has not opened further for this long while being pulled is given up on, s."""
     slip_distance: float = 0.035
@@ -222,8 +226,8 @@ class StageConfig:
     joint_move_tol: float = 0.03
     """A joint-space move is done when every joint is this near its posture, rad."""
     waypoint_joint_tol: float = 0.05
-    """... or this near, for a posture only passed through (the fold before the left arm unfolds
-    toward the lever) or an arm found already there (unfolded after a recovery), rad."""
+    """... or this near, where near is enough: an arm found already unfolded (after a recovery) or
+    folded back to end a recovery, rad."""
     contact_speed_share: float = 0.4
     """Share of the scheduler's speed limits for the last moves onto the lever, the edge and the
     leaf's back face."""
@@ -270,6 +274,10 @@ class StageConfig:
     """The pull is done within this of ``pull_angle``, rad, once the base has backed all the way (the
     arm alone does not pull a strong closer's door further: pushed during the pull, or on a size-4
     closer, doors stopped at 0.68-0.70 rad, and a margin of 0.04 started the episode again)."""
+    pull_stall_margin: float = 0.12
+    """A pull that stalls (``stall_time``) within this of ``pull_angle``, the base backed all the
+    way, is done where it stopped: the hand-over takes the lever there. Farther short, the expert
+    lets go and starts again (a new attempt costs about 15 s), rad."""
     wide_end_margin: float = 0.05
     """The swing is done within this of ``wide_angle``, rad."""
     swing_reach_error: float = 0.03

@@ -10,11 +10,11 @@ from doorpass.expert.stages.observation import Observation
 
 
 class Approach(Stage):
-    """The base turns to face the door and drives to the unfolding pose (``unfold_clearance``
-    behind the grasp pose: unfolding sweeps the hand wide, clear of the leaf), the right arm
-    unfolds in joint space, the base creeps on to the grasp pose and the hand goes to its
-    pre-grasp keypoint. After a recovery the arm is already unfolded: straight to the grasp pose,
-    the hand going for the lever once the door has latched."""
+    """With both arms held folded, the base turns to face the door and drives to the unfolding
+    pose (``unfold_clearance`` behind the grasp pose: unfolding sweeps the hand wide, clear of the
+    leaf), the right arm unfolds in joint space, the base creeps on to the grasp pose and the hand
+    goes to its pre-grasp keypoint. After a recovery the arm is already unfolded: straight to the
+    grasp pose, the hand going for the lever once the door has latched."""
 
     name = "approach"
 
@@ -25,10 +25,14 @@ class Approach(Stage):
     def enter(self, obs: Observation) -> None:
         s, motion = self.config, self.motion
         motion.scheduler.set_lift(s.lift)
+        # folded arms are held in joint space, so they ride with the base (a task-space target
+        # would stay where the base leaves it and pull the hand after it)
+        motion.joint_move("left", motion.home_posture["left"])
         if "right" in motion.joint_space and motion.joint_move_done("right", s.waypoint_joint_tol):
             self.doing = self._unfold
             motion.drive(obs, (s.grasp_base_x, s.grasp_base_y), s.grasp_base_yaw, s.approach_speed)
             return
+        motion.joint_move("right", motion.home_posture["right"])
         self.doing = self._to_unfolding_pose
         unfolding_pose = (s.grasp_base_x - s.unfold_clearance, s.grasp_base_y)
         motion.drive(obs, unfolding_pose, s.grasp_base_yaw, s.approach_speed)

@@ -9,19 +9,21 @@ from doorpass.expert.stages.observation import Observation
 
 
 class Handover(Stage):
-    """The right hand holds the door at ``pull_angle`` while the left arm folds in, unfolds toward
-    the lever, moves onto its keypoint and closes; then the right hand opens."""
+    """The right hand holds the door at ``pull_angle`` while the left arm ends its unfolding to
+    ``left_ready`` (begun during the pull), moves onto the lever's keypoint and closes; then the
+    right hand opens."""
 
     name = "handover"
 
     def __init__(self, context: StageContext) -> None:
         super().__init__(context)
-        self.doing = self._fold_left
+        self.doing = self._unfold_left
         self.changed_at = 0
         """Step of the stage at which the last gripper command was given."""
 
     def enter(self, obs: Observation) -> None:
-        self.doing = self._fold_left
+        self.doing = self._unfold_left
+        self.motion.joint_move("left", self.config.left_ready)
         self.motion.weights["left"] = LEVER_FREE_AXIS
 
     def step(self, obs: Observation) -> Outcome | None:
@@ -32,17 +34,7 @@ class Handover(Stage):
         self.motion.keyframe("right", keypoint, obs, speed=s.holding_speed_share)
         return self.doing(obs)
 
-    def _fold_left(self, obs: Observation) -> None:
-        # the left arm folds in from its guard pose before it unfolds toward the lever
-        self.motion.joint_move("left", self.motion.home_posture["left"])
-        self.doing = self._unfold_left
-
     def _unfold_left(self, obs: Observation) -> None:
-        if self.motion.joint_move_done("left", self.config.waypoint_joint_tol):
-            self.motion.joint_move("left", self.config.left_ready)
-            self.doing = self._finish_unfolding
-
-    def _finish_unfolding(self, obs: Observation) -> None:
         if self.motion.joint_move_done("left", self.config.joint_move_tol):
             self.motion.task_space("left")
             self.doing = self._to_pregrasp

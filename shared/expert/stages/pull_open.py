@@ -13,7 +13,8 @@ class PullOpen(Stage):
     """The hand's keyframe runs along the lever's arc a little ahead of the door, to ``pull_angle``;
     the base reverses along an arc that turns it toward the opening leaf (its heading falls by
     ``pull_turn``), backing as far as the handle comes toward it so the arm keeps its reach. The
-    left arm goes to its guard pose: folded, it would meet the opening leaf."""
+    left arm stays folded until the door is past ``left_unfold_share`` of ``pull_angle``, then
+    unfolds to ``left_ready`` for the hand-over."""
 
     name = "pull_open"
 
@@ -36,7 +37,6 @@ class PullOpen(Stage):
         self.angles = angles
         self.context.pull_start = obs.base_pose.copy()
         self.best_angle, self.best_step = obs.door_angle, 0
-        motion.joint_move("left", s.left_guard)
         distance = np.linspace(0.0, self.backing[-1], s.pull_path_points)
         yaw = obs.base_pose[2] + s.pull_turn * distance / distance[-1]
         step = np.diff(distance, prepend=0.0)
@@ -50,9 +50,13 @@ class PullOpen(Stage):
             return NeedsRecovery("grasp slipped while pulling")
         if obs.latched:
             return NeedsRecovery("door shut again while pulling")
+        if obs.door_angle > s.left_unfold_share * s.pull_angle:
+            motion.joint_move("left", s.left_ready)
         if obs.door_angle > self.best_angle + s.pull_progress:
             self.best_angle, self.best_step = obs.door_angle, self.steps
         elif self.seconds(self.best_step) > s.stall_time:
+            if obs.door_angle >= s.pull_angle - s.pull_stall_margin and motion.base_arrived(obs, s.pull_end_tol):
+                return FINISHED  # open far enough: the hand-over takes the lever where it is
             return NeedsRecovery("door stopped following the pull")
         # the door angle by which the handle has come as far toward the base as it has backed
         backed = float(np.linalg.norm(obs.base_pose[:2] - self.context.pull_start[:2]))
