@@ -225,9 +225,6 @@ class StageConfig:
     # -- how the hands move
     joint_move_tol: float = 0.03
     """A joint-space move is done when every joint is this near its posture, rad."""
-    waypoint_joint_tol: float = 0.05
-    """... or this near, where near is enough: an arm found already unfolded (after a recovery) or
-    folded back to end a recovery, rad."""
     contact_speed_share: float = 0.4
     """Share of the scheduler's speed limits for the last moves onto the lever, the edge and the
     leaf's back face."""

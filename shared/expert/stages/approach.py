@@ -13,8 +13,9 @@ class Approach(Stage):
     """With both arms held folded, the base turns to face the door and drives to the unfolding
     pose (``unfold_clearance`` behind the grasp pose: unfolding sweeps the hand wide, clear of the
     leaf), the right arm unfolds in joint space, the base creeps on to the grasp pose and the hand
-    goes to its pre-grasp keypoint. After a recovery the arm is already unfolded: straight to the
-    grasp pose, the hand going for the lever once the door has latched."""
+    goes to its pre-grasp keypoint. After a recovery the arm is already on its way back to its
+    reaching posture: straight to the grasp pose while it gets there, the hand going for the lever
+    once the door has latched."""
 
     name = "approach"
 
@@ -28,7 +29,7 @@ class Approach(Stage):
         # folded arms are held in joint space, so they ride with the base (a task-space target
         # would stay where the base leaves it and pull the hand after it)
         motion.joint_move("left", motion.home_posture["left"])
-        if "right" in motion.joint_space and motion.joint_move_done("right", s.waypoint_joint_tol):
+        if "right" in motion.joint_space and np.allclose(motion.posture["right"], s.right_ready):
             self.doing = self._unfold
             motion.drive(obs, (s.grasp_base_x, s.grasp_base_y), s.grasp_base_yaw, s.approach_speed)
             return

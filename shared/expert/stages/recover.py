@@ -13,9 +13,9 @@ from doorpass.layout import ARMS
 class Recover(Stage):
     """Both hands open and back off; after ``recover_release_time`` the left arm folds and the
     right goes straight back to its reaching posture (the next approach skips the unfolding), the
-    base stops; done once both arms are there and the door has swung within
-    ``recover_shut_angle`` of shut (the approach drives while it latches and reaches for the lever
-    once it has)."""
+    base stops; done once the door has swung within ``recover_shut_angle`` of shut: the approach
+    drives while the arms end their moves and the door latches, and reaches for the lever once it
+    has."""
 
     name = "recover"
 
@@ -46,10 +46,6 @@ class Recover(Stage):
             self.doing = self._wait_for_door
 
     def _wait_for_door(self, obs: Observation) -> Outcome | None:
-        s, motion = self.config, self.motion
-        arms_there = all(
-            motion.scheduler.arrived(arm) and motion.joint_move_done(arm, s.waypoint_joint_tol) for arm in ARMS
-        )
-        if arms_there and (obs.latched or obs.door_angle < s.recover_shut_angle):
+        if obs.latched or obs.door_angle < self.config.recover_shut_angle:
             return FINISHED
         return None
