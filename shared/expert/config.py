@@ -191,8 +191,8 @@ class StageConfig:
     """Left arm joints (rad) in front of the opened door's lever, before the hand-over."""
     left_unfold_share: float = 0.6
     """The left arm stays folded while the door is pulled open until the door is past this share
-    of ``pull_angle``, then unfolds to ``left_ready`` (unfolded earlier, it meets the opening leaf
-    or the pulling arm)."""
+    of ``pull_angle``, then unfolds to ``left_ready`` (from 0.3 of it on, pulls of tuning doors
+    slipped or stalled)."""
     stall_time: float = 2.5
     """A door that has not opened further for this long while being pulled is given up on, s."""
     slip_distance: float = 0.035
@@ -274,7 +274,7 @@ class StageConfig:
     pull_stall_margin: float = 0.12
     """A pull that stalls (``stall_time``) within this of ``pull_angle``, the base backed all the
     way, is done where it stopped: the hand-over takes the lever there. Farther short, the expert
-    lets go and starts again (a new attempt costs about 15 s), rad."""
+    lets go and starts again (a new attempt costs about 10 s), rad."""
     wide_end_margin: float = 0.05
     """The swing is done within this of ``wide_angle``, rad."""
     swing_reach_error: float = 0.03
