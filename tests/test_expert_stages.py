@@ -160,6 +160,19 @@ def test_the_left_arm_unfolds_while_the_door_is_pulled_and_goes_straight_on_to_t
     assert np.all(np.diff(unfolding) <= 1e-6)  # no fold on the way
 
 
+def test_a_swing_the_arm_cannot_carry_far_enough_has_the_base_turn_the_rest_of_the_way():
+    """``min_wide_angle`` 1.45: on this door the right arm runs out of reach before it, and the
+    base, turning only as the door opens, stood still with it (``push_open`` timed out); after
+    ``stall_time`` out of reach the base turns to the swing's last heading and the arm takes the
+    door the rest of the way."""
+    config = ExpertConfig()
+    config.stages.min_wide_angle = 1.45
+    episode = one_episode("paper", "nominal", NOMINAL_SEED, 0, config=config)
+    assert episode.meta.success
+    hold = dict(episode.meta.stage_timeline)["hold_door"]
+    assert episode.privileged[hold, index(PRIVILEGED_NAMES, "door_angle")] >= config.stages.min_wide_angle
+
+
 def test_unreachable_handle_is_a_reported_failure():
     """The grasp pose moved 0.9 m back (a user's odd preset): the episode ends with the cause."""
     config = ExpertConfig()

@@ -194,7 +194,8 @@ class StageConfig:
     of ``pull_angle``, then unfolds to ``left_ready`` (from 0.3 of it on, pulls of tuning doors
     slipped or stalled)."""
     stall_time: float = 2.5
-    """A door that has not opened further for this long while being pulled is given up on, s."""
+    """A door that has not opened further for this long while being pulled is given up on; while
+    swung with the right arm out of reach, the base turns the rest of the way to ``swing_yaw``, s."""
     slip_distance: float = 0.035
     """TCP farther than this from its lever keypoint counts as a slipped grasp, m."""
     door_lost_margin: float = 0.25

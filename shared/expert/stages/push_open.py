@@ -13,7 +13,8 @@ from doorpass.expert.stages.observation import Observation
 class PushOpen(Stage):
     """The right hand backs out of the lever, goes out beyond the free edge clear of the leaf's
     front face and pinches the edge; the left lets go and becomes a guard at the robot's side; the
-    right hand swings the door to ``wide_angle`` while the base turns to keep the edge in front."""
+    right hand swings the door to ``wide_angle`` while the base turns to keep the edge in front
+    (the rest of the way at once when the arm has stood out of reach for ``stall_time``)."""
 
     name = "push_open"
 
@@ -22,6 +23,10 @@ class PushOpen(Stage):
         self.doing = self._back_out_of_lever
         self.changed_at = 0
         """Step of the stage at which the last gripper command was given."""
+        self.best_angle = 0.0
+        """Largest door angle since the swing began, rad ..."""
+        self.best_step = 0
+        """... reached at this step of the stage."""
 
     def enter(self, obs: Observation) -> None:
         self.doing = self._back_out_of_lever
@@ -78,6 +83,7 @@ class PushOpen(Stage):
     def _left_to_guard(self, obs: Observation) -> None:
         if self.motion.scheduler.arrived("left"):
             self.motion.joint_move("left", self.config.left_guard)
+            self.best_angle, self.best_step = obs.door_angle, self.steps
             self.doing = self._swing
 
     def _swing(self, obs: Observation) -> Outcome | None:
@@ -85,15 +91,20 @@ class PushOpen(Stage):
         s, motion = self.config, self.motion
         commanded = min(obs.door_angle + s.pull_lead, s.wide_angle)
         motion.keyframe("right", self.keypoints.edge_pinch(commanded, 0.0), obs, speed=s.swing_speed_share)
+        if obs.door_angle > self.best_angle + s.pull_progress:
+            self.best_angle, self.best_step = obs.door_angle, self.steps
+        out_of_reach = motion.ik_error["right"] > s.swing_reach_error
         if motion.base_idle():
-            # the heading goes on from the pull's turn to swing_yaw as the door goes to wide_angle
-            progress = (commanded - s.pull_angle) / max(s.wide_angle - s.pull_angle, 1e-6)
+            # the heading goes on from the pull's turn to swing_yaw as the door goes to wide_angle;
+            # an arm that has stood out of reach for stall_time has the base turn the rest of the way
+            # (the door short of min_wide_angle would not move again)
+            stuck = out_of_reach and self.seconds(self.best_step) > s.stall_time
+            progress = 1.0 if stuck else (commanded - s.pull_angle) / max(s.wide_angle - s.pull_angle, 1e-6)
             yaw = self.context.pull_start[2] + s.pull_turn + progress * (s.swing_yaw - s.pull_turn)
             if abs(float(wrap_angle(yaw - obs.base_pose[2]))) > s.swing_yaw_tol:
                 c = motion.base_config
                 turn_rate = s.swing_turn_share * c.max_turn_rate
                 motion.mpc.follow(turn_in_place(obs.base_pose, yaw, turn_rate, c.max_turn_accel, motion.dt))
-        out_of_reach = motion.ik_error["right"] > s.swing_reach_error and obs.door_angle >= s.min_wide_angle
-        if obs.door_angle >= s.wide_angle - s.wide_end_margin or out_of_reach:
+        if obs.door_angle >= s.wide_angle - s.wide_end_margin or (out_of_reach and obs.door_angle >= s.min_wide_angle):
             return FINISHED
         return None
