@@ -264,7 +264,8 @@ class StageConfig:
     turn_time: float = 4.0
     """A handle that has not freed the latch this long after its turn began did not turn, s."""
     pull_progress: float = 0.01
-    """The pulled door counts as opening further when it passes its best angle by this much, rad."""
+    """The pulled or swung door counts as opening further when it passes its best angle by this
+    much, rad."""
     pull_match_lead: float = 0.5
     """The pulling hand's keyframe runs at most this share of ``pull_lead`` ahead of the door angle
     that matches how far the base has backed."""

@@ -52,6 +52,26 @@ class StageContext:
     ``push_open`` continues the pull's turn from it."""
 
 
+class DoorOpening:
+    """When the door last opened further, for a stage that moves it open (a pull, a swing): one
+    that has stopped opening for a while has stalled."""
+
+    def __init__(self) -> None:
+        self.best_angle = 0.0
+        """Largest door angle since :meth:`start`, rad ..."""
+        self.best_step = 0
+        """... reached at this step of the stage."""
+
+    def start(self, door_angle: float, step: int) -> None:
+        """Watch from the door at ``door_angle`` (rad) at the stage's step ``step``."""
+        self.best_angle, self.best_step = door_angle, step
+
+    def update(self, door_angle: float, step: int, progress: float) -> None:
+        """A door angle more than ``progress`` rad past the best so far is the new best."""
+        if door_angle > self.best_angle + progress:
+            self.best_angle, self.best_step = door_angle, step
+
+
 class Stage:
     """One stage of the expert. The machine calls :meth:`enter` once when the stage begins, then
     :meth:`step` every control step until it returns an outcome (``None``: carry on); a stage that

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from doorpass.expert.base_paths import along_polyline
-from doorpass.expert.stages.base import FINISHED, Outcome, NeedsRecovery, Stage, StageContext
+from doorpass.expert.stages.base import FINISHED, DoorOpening, Outcome, NeedsRecovery, Stage, StageContext
 from doorpass.expert.stages.observation import Observation
 
 
@@ -24,10 +24,7 @@ class PullOpen(Stage):
         """(K,) how far the base backs away (m) by each door angle of ``angles``."""
         self.angles = np.zeros(0)
         """(K,) door angles, rad, 0 .. ``pull_angle``."""
-        self.best_angle = 0.0
-        """Largest door angle so far, rad ..."""
-        self.best_step = 0
-        """... reached at this step of the stage."""
+        self.opening = DoorOpening()
 
     def enter(self, obs: Observation) -> None:
         s, motion = self.config, self.motion
@@ -36,7 +33,7 @@ class PullOpen(Stage):
         self.backing = (handle_x[0] - handle_x) * s.pull_backing
         self.angles = angles
         self.context.pull_start = obs.base_pose.copy()
-        self.best_angle, self.best_step = obs.door_angle, 0
+        self.opening.start(obs.door_angle, 0)
         distance = np.linspace(0.0, self.backing[-1], s.pull_path_points)
         yaw = obs.base_pose[2] + s.pull_turn * distance / distance[-1]
         step = np.diff(distance, prepend=0.0)
@@ -52,9 +49,8 @@ class PullOpen(Stage):
             return NeedsRecovery("door shut again while pulling")
         if obs.door_angle > s.left_unfold_share * s.pull_angle:
             motion.joint_move("left", s.left_ready)
-        if obs.door_angle > self.best_angle + s.pull_progress:
-            self.best_angle, self.best_step = obs.door_angle, self.steps
-        elif self.seconds(self.best_step) > s.stall_time:
+        self.opening.update(obs.door_angle, self.steps, s.pull_progress)
+        if self.seconds(self.opening.best_step) > s.stall_time:
             if obs.door_angle >= s.pull_angle - s.pull_stall_margin and motion.base_arrived(obs, s.pull_end_tol):
                 return FINISHED  # open far enough: the hand-over takes the lever where it is
             return NeedsRecovery("door stopped following the pull")

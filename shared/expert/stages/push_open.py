@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from doorpass.expert.base_paths import turn_in_place
 from doorpass.expert.geometry import wrap_angle
-from doorpass.expert.stages.base import FINISHED, Outcome, NeedsRecovery, Stage, StageContext
+from doorpass.expert.stages.base import FINISHED, DoorOpening, Outcome, NeedsRecovery, Stage, StageContext
 from doorpass.expert.stages.keypoints import LEVER_FREE_AXIS
 from doorpass.expert.stages.motion import CLOSED, OPEN
 from doorpass.expert.stages.observation import Observation
@@ -23,10 +23,8 @@ class PushOpen(Stage):
         self.doing = self._back_out_of_lever
         self.changed_at = 0
         """Step of the stage at which the last gripper command was given."""
-        self.best_angle = 0.0
-        """Largest door angle since the swing began, rad ..."""
-        self.best_step = 0
-        """... reached at this step of the stage."""
+        self.opening = DoorOpening()
+        """Since the swing began."""
 
     def enter(self, obs: Observation) -> None:
         self.doing = self._back_out_of_lever
@@ -83,7 +81,7 @@ class PushOpen(Stage):
     def _left_to_guard(self, obs: Observation) -> None:
         if self.motion.scheduler.arrived("left"):
             self.motion.joint_move("left", self.config.left_guard)
-            self.best_angle, self.best_step = obs.door_angle, self.steps
+            self.opening.start(obs.door_angle, self.steps)
             self.doing = self._swing
 
     def _swing(self, obs: Observation) -> Outcome | None:
@@ -91,14 +89,13 @@ class PushOpen(Stage):
         s, motion = self.config, self.motion
         commanded = min(obs.door_angle + s.pull_lead, s.wide_angle)
         motion.keyframe("right", self.keypoints.edge_pinch(commanded, 0.0), obs, speed=s.swing_speed_share)
-        if obs.door_angle > self.best_angle + s.pull_progress:
-            self.best_angle, self.best_step = obs.door_angle, self.steps
+        self.opening.update(obs.door_angle, self.steps, s.pull_progress)
         out_of_reach = motion.ik_error["right"] > s.swing_reach_error
         if motion.base_idle():
             # the heading goes on from the pull's turn to swing_yaw as the door goes to wide_angle;
             # an arm that has stood out of reach for stall_time has the base turn the rest of the way
             # (the door short of min_wide_angle would not move again)
-            stuck = out_of_reach and self.seconds(self.best_step) > s.stall_time
+            stuck = out_of_reach and self.seconds(self.opening.best_step) > s.stall_time
             progress = 1.0 if stuck else (commanded - s.pull_angle) / max(s.wide_angle - s.pull_angle, 1e-6)
             yaw = self.context.pull_start[2] + s.pull_turn + progress * (s.swing_yaw - s.pull_turn)
             if abs(float(wrap_angle(yaw - obs.base_pose[2]))) > s.swing_yaw_tol:
